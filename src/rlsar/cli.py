@@ -1,0 +1,88 @@
+"""The ``rlsar`` command (SPEC.md "Commands").
+
+Every expected failure becomes one line on standard error,
+``rlsar: error: <what and where>``, and exit status 2; nothing is half-written.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from rlsar.config import load_settings
+from rlsar.errors import RlsarError
+from rlsar.records import ScanLog, read_feedback, read_reads, write_json
+
+EXIT_BAD_INPUT = 2
+
+
+def _targets(value: str | None) -> list[str] | None:
+    if value is None:
+        return None
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    if not items:
+        raise click.BadParameter("give at least one EPC", param_hint="--targets")
+    return items
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="rlsar")
+def cli() -> None:
+    """rlsar: autonomous SAR localization of passive UHF RFID tags."""
+
+
+@cli.command()
+@click.option("--measurements", "-m", required=True, type=click.Path(path_type=Path),
+              help="measurements table (CSV or Parquet)")
+@click.option("--feedback", "-f", required=True, type=click.Path(path_type=Path),
+              help="feedback table (CSV or Parquet)")
+@click.option("--config", "config_path", type=click.Path(path_type=Path), help="TOML settings")
+@click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
+@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+def localize(measurements: Path, feedback: Path, config_path: Path | None,
+             targets: str | None, json_out: str) -> None:
+    """Localize every target tag in recorded logs (thesis §3.2)."""
+    from rlsar.sar.localizer import Localizer
+
+    settings = load_settings(config_path)
+    target_list = _targets(targets)
+    log = ScanLog(read_feedback(feedback), read_reads(measurements))
+    localizer = Localizer(settings, target_list)
+    estimates = localizer.update(log)
+    result = {
+        "tags": [e.to_json() for e in estimates],
+        "unplaced_reads": localizer.unplaced_reads,
+    }
+    write_json(result, json_out)
+    if json_out != "-":
+        done = sum(e.converged for e in estimates)
+        click.echo(f"localized {len(estimates)} tags ({done} converged), "
+                   f"{localizer.unplaced_reads} reads outside the feedback span", err=True)
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the CLI, turning expected errors into one line and status 2."""
+    try:
+        cli.main(args=argv, prog_name="rlsar", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code)
+    except click.ClickException as exc:
+        click.echo(f"rlsar: error: {_one_line(exc.format_message())}", err=True)
+        return EXIT_BAD_INPUT
+    except click.exceptions.Abort:
+        click.echo("rlsar: aborted", err=True)
+        return 130
+    except RlsarError as exc:
+        click.echo(f"rlsar: error: {_one_line(str(exc))}", err=True)
+        return EXIT_BAD_INPUT
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

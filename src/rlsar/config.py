@@ -1,0 +1,266 @@
+"""Settings with the thesis defaults, loaded from TOML and validated key by key.
+
+Every key is optional; a missing key takes the value the thesis uses (SPEC.md,
+"Configuration"). A misspelt key, a value of the wrong type or out of range is
+a :class:`~rlsar.errors.ConfigError` naming ``section.key``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, get_type_hints
+
+from rlsar.errors import ConfigError
+
+Span = tuple[float, float]
+SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
+
+
+def _span(lo: float, hi: float) -> Span:
+    return (float(lo), float(hi))
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """The 2D ceiling track (thesis §3.2.1, footnote 1)."""
+
+    x: Span = _span(0.0, 3.0)  # [m] antenna x bounds
+    y: Span = _span(0.0, 2.0)  # [m] antenna y bounds
+    antenna_z: float = 2.4  # [m] height of the antenna plane
+    speed_mm_min: float = 1000.0  # [mm/min] scan speed (thesis footnote 2)
+
+    def check(self) -> None:
+        _increasing("track.x", self.x)
+        _increasing("track.y", self.y)
+        _positive("track.speed_mm_min", self.speed_mm_min)
+
+
+@dataclass(frozen=True)
+class RegionConfig:
+    """The localization volume (thesis §3.2.3, footnote 3)."""
+
+    x: Span = _span(0.0, 3.0)  # [m]
+    y: Span = _span(0.0, 2.0)  # [m]
+    z: Span = _span(0.0, 1.6)  # [m]
+
+    def check(self) -> None:
+        for key in ("x", "y", "z"):
+            lo, hi = getattr(self, key)
+            if hi < lo:
+                raise ConfigError(f"region.{key}: upper bound {hi} is below lower bound {lo}")
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    """Hologram voxel size (thesis §3.2.3)."""
+
+    dx: float = 0.1  # [m]
+    dy: float = 0.1  # [m]
+    dz: float = 0.2  # [m]
+
+    def check(self) -> None:
+        for key in ("dx", "dy", "dz"):
+            _positive(f"grid.{key}", getattr(self, key))
+
+
+@dataclass(frozen=True)
+class RadioConfig:
+    """Carrier and phase convention of the reader (thesis §2.2.3, §4.1)."""
+
+    frequency_hz: float = 915e6  # [Hz] the fixed carrier of the thesis
+    phase_range: str = "pi"  # "pi" (ThingMagic M6e) or "2pi"
+
+    def check(self) -> None:
+        _positive("radio.frequency_hz", self.frequency_hz)
+        _choice("radio.phase_range", self.phase_range, ("pi", "2pi"))
+
+    @property
+    def phase_period_rad(self) -> float:
+        """P of SPEC.md: the period the reported phase wraps at [rad]."""
+        return math.pi if self.phase_range == "pi" else 2.0 * math.pi
+
+    @property
+    def wavelength_m(self) -> float:
+        """Wavelength of the configured carrier [m]."""
+        return SPEED_OF_LIGHT / self.frequency_hz
+
+
+@dataclass(frozen=True)
+class SarConfig:
+    """Preprocessing and hologram options (thesis §3.2.2–§3.2.4)."""
+
+    combine: str = "clusters"  # "clusters" (thesis) or "channels" (hopping readers)
+    max_gap_wavelengths: float = 0.125  # gap that starts a new cluster, in λ (λ/8, §2.2.3)
+    min_cluster_reads: int = 5  # clusters with fewer reads are dropped (§3.2.2)
+    interval_db: float = -0.75  # confidence interval threshold below the peak [dB] (§3.2.4)
+    interval_scale: str = "amplitude"  # "amplitude": 20·log10 P; "power": 10·log10 P
+    refine: bool = False  # sub-voxel refinement of the peak on a finer local grid
+    refine_factor: int = 5  # the refinement grid divides each voxel this many times
+    kernel: str = "fast"  # "fast" (numba) or "reference" (numpy)
+
+    def check(self) -> None:
+        _choice("sar.combine", self.combine, ("clusters", "channels"))
+        _positive("sar.max_gap_wavelengths", self.max_gap_wavelengths)
+        if self.min_cluster_reads < 1:
+            raise ConfigError(f"sar.min_cluster_reads: must be at least 1, got {self.min_cluster_reads}")
+        if not self.interval_db < 0:
+            raise ConfigError(f"sar.interval_db: must be negative, got {self.interval_db}")
+        _choice("sar.interval_scale", self.interval_scale, ("amplitude", "power"))
+        if self.refine_factor < 2:
+            raise ConfigError(f"sar.refine_factor: must be at least 2, got {self.refine_factor}")
+        _choice("sar.kernel", self.kernel, ("fast", "reference"))
+
+    @property
+    def interval_ratio(self) -> float:
+        """Fraction of the peak likelihood that bounds the confidence interval."""
+        divisor = 20.0 if self.interval_scale == "amplitude" else 10.0
+        return 10.0 ** (self.interval_db / divisor)
+
+
+@dataclass(frozen=True)
+class ConvergenceConfig:
+    """Convergence criteria of thesis eq. 3.13 (every bound strict)."""
+
+    cx: float = 0.3  # [m]
+    cy: float = 0.3  # [m]
+    cz: float = 0.6  # [m]
+    dop: float = 0.008  # [1]
+
+    def check(self) -> None:
+        for key in ("cx", "cy", "cz", "dop"):
+            _positive(f"convergence.{key}", getattr(self, key))
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Every setting of one rlsar run; sections mirror the TOML tables."""
+
+    track: TrackConfig = field(default_factory=TrackConfig)
+    region: RegionConfig = field(default_factory=RegionConfig)
+    grid: GridConfig = field(default_factory=GridConfig)
+    radio: RadioConfig = field(default_factory=RadioConfig)
+    sar: SarConfig = field(default_factory=SarConfig)
+    convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
+
+    def check(self) -> None:
+        for f in dataclasses.fields(self):
+            getattr(self, f.name).check()
+
+    def replace(self, section: str, **values: Any) -> Settings:
+        """A copy with some keys of one section changed, validated."""
+        current = getattr(self, section)
+        updated = dataclasses.replace(self, **{section: dataclasses.replace(current, **values)})
+        updated.check()
+        return updated
+
+
+def load_settings(path: str | Path | None = None) -> Settings:
+    """Read a TOML configuration file; ``None`` gives the thesis defaults.
+
+    Raises:
+        ConfigError: the file is unreadable, or a key is unknown, mistyped or out of range.
+    """
+    if path is None:
+        settings = Settings()
+        settings.check()
+        return settings
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            table = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: configuration file not found") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read configuration ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    try:
+        return settings_from_dict(table)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def settings_from_dict(table: dict[str, Any]) -> Settings:
+    """Build validated :class:`Settings` from a parsed TOML table."""
+    sections = {f.name: f for f in dataclasses.fields(Settings)}
+    built: dict[str, Any] = {}
+    for name, values in table.items():
+        if name not in sections:
+            raise ConfigError(f"unknown section [{name}] (known: {', '.join(sections)})")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{name}: expected a [{name}] table")
+        cls = sections[name].default_factory  # type: ignore[misc]
+        built[name] = _section_from_dict(name, cls, values)
+    settings = Settings(**built)
+    settings.check()
+    return settings
+
+
+def settings_to_dict(settings: Settings) -> dict[str, dict[str, Any]]:
+    """The settings as plain TOML-like tables (for metadata and records)."""
+    return {
+        f.name: {k: (list(v) if isinstance(v, tuple) else v)
+                 for k, v in dataclasses.asdict(getattr(settings, f.name)).items()}
+        for f in dataclasses.fields(settings)
+    }
+
+
+def _section_from_dict(section: str, cls: type, values: dict[str, Any]) -> Any:
+    hints = get_type_hints(cls)
+    known = {f.name for f in dataclasses.fields(cls)}
+    kwargs: dict[str, Any] = {}
+    for key, value in values.items():
+        name = f"{section}.{key}"
+        if key not in known:
+            raise ConfigError(f"unknown key {name} (known: {', '.join(sorted(known))})")
+        kwargs[key] = _coerce(name, hints[key], value)
+    return cls(**kwargs)
+
+
+def _coerce(name: str, hint: Any, value: Any) -> Any:
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name}: expected true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{name}: expected an integer, got {value!r}")
+        return value
+    if hint is float:
+        return _number(name, value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: expected a string, got {value!r}")
+        return value
+    if hint == Span:
+        if not isinstance(value, list) or len(value) != 2:
+            raise ConfigError(f"{name}: expected [low, high], got {value!r}")
+        return (_number(name, value[0]), _number(name, value[1]))
+    raise ConfigError(f"{name}: unsupported setting type")  # pragma: no cover
+
+
+def _number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{name}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{name}: must be finite, got {value!r}")
+    return float(value)
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ConfigError(f"{name}: must be positive, got {value}")
+
+
+def _increasing(name: str, span: Span) -> None:
+    if not span[1] > span[0]:
+        raise ConfigError(f"{name}: upper bound {span[1]} must exceed lower bound {span[0]}")
+
+
+def _choice(name: str, value: str, options: tuple[str, ...]) -> None:
+    if value not in options:
+        raise ConfigError(f"{name}: must be one of {', '.join(options)}, got {value!r}")

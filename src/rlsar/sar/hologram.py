@@ -1,0 +1,151 @@
+"""SAR RF hologram of thesis §3.2.3: eq. 3.8 per coherent group over a voxel grid.
+
+For a group of N reads with antenna positions a_i, compared phases φ_i and
+wavenumbers k_i = 4π/λ_i (round trip, so k_i·|a_i − v| = 2π d_i/λ_i of
+eq. 3.8), the likelihood of voxel v is
+
+    P(v) = | (1/N) Σ_i exp(j (k_i |a_i − v| − φ_i)) |
+
+Two kernels compute it and pass the same tests: :func:`holograms_reference`
+(plain numpy) and :func:`holograms_fast` (numba, parallel over voxels).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from rlsar.config import GridConfig, RegionConfig
+from rlsar.sar.preprocess import CoherentGroups
+
+_REFERENCE_CHUNK = 4_000_000  # voxel·reads per numpy block, bounds the temporary memory
+
+
+@dataclass(frozen=True)
+class VoxelGrid:
+    """The discretised localization volume (thesis §3.2.3, footnote 3).
+
+    Axes start at the region's lower bound and step by the voxel size up to
+    the upper bound; a flat axis (low == high) has one level.
+    """
+
+    xs: np.ndarray
+    ys: np.ndarray
+    zs: np.ndarray
+
+    @classmethod
+    def from_settings(cls, region: RegionConfig, grid: GridConfig) -> VoxelGrid:
+        """The grid of a region at the configured voxel size."""
+        return cls(_axis(*region.x, grid.dx), _axis(*region.y, grid.dy), _axis(*region.z, grid.dz))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Voxels along x, y, z."""
+        return (self.xs.shape[0], self.ys.shape[0], self.zs.shape[0])
+
+    @property
+    def size(self) -> int:
+        """Number of voxels."""
+        nx, ny, nz = self.shape
+        return nx * ny * nz
+
+    def points(self) -> np.ndarray:
+        """Voxel centres, shape (size, 3) [m], x slowest and z fastest (C order of ``shape``)."""
+        gx, gy, gz = np.meshgrid(self.xs, self.ys, self.zs, indexing="ij")
+        return np.ascontiguousarray(np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()]))
+
+    def point(self, flat_index: int) -> np.ndarray:
+        """Centre of one voxel given its flat index [m]."""
+        ix, iy, iz = np.unravel_index(flat_index, self.shape)
+        return np.array([self.xs[ix], self.ys[iy], self.zs[iz]])
+
+
+def _axis(lo: float, hi: float, step: float) -> np.ndarray:
+    n = int(math.floor((hi - lo) / step + 1e-9)) + 1
+    return np.round(lo + step * np.arange(n), 9)
+
+
+def holograms_reference(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
+    """Eq. 3.8 for every group, plain numpy.
+
+    Args:
+        points: voxel centres, shape (M, 3) [m].
+        groups: the tag's coherent groups.
+
+    Returns:
+        Likelihoods P_s(v), shape (G, M), float64.
+    """
+    out = np.zeros((groups.n_groups, points.shape[0]))
+    for g in range(groups.n_groups):
+        a, b = groups.offsets[g], groups.offsets[g + 1]
+        acc = np.zeros(points.shape[0], dtype=np.complex128)
+        step = max(1, _REFERENCE_CHUNK // max(1, points.shape[0]))
+        for lo in range(a, b, step):
+            hi = min(b, lo + step)
+            diff = groups.positions[lo:hi, None, :] - points[None, :, :]
+            dist = np.sqrt(np.einsum("rvk,rvk->rv", diff, diff))
+            arg = groups.wavenumber[lo:hi, None] * dist - groups.phase_rad[lo:hi, None]
+            acc += np.exp(1j * arg).sum(axis=0)
+        out[g] = np.abs(acc) / (b - a)
+    return out
+
+
+def holograms_fast(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
+    """Eq. 3.8 for every group, compiled with numba; equals the reference to about 1e-11."""
+    if groups.n_groups == 0:
+        return np.zeros((0, points.shape[0]))
+    pos = np.asarray(groups.positions, dtype=np.float64)
+    return _holograms_numba(
+        np.ascontiguousarray(points, dtype=np.float64),
+        np.ascontiguousarray(pos[:, 0]),
+        np.ascontiguousarray(pos[:, 1]),
+        np.ascontiguousarray(pos[:, 2]),
+        np.ascontiguousarray(groups.phase_rad, dtype=np.float64),
+        np.ascontiguousarray(groups.wavenumber, dtype=np.float64),
+        np.ascontiguousarray(groups.offsets, dtype=np.int64),
+    )
+
+
+KERNELS = {"reference": holograms_reference, "fast": holograms_fast}
+
+_TWO_PI = 2.0 * math.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
+
+
+# The inner loop is written so that LLVM vectorises it: contiguous coordinate
+# columns, and a branch-free sine/cosine (Taylor series on a quarter of the
+# reduced angle, |u| <= pi/4, then two double-angle steps) instead of
+# math.sin/math.cos, which numba cannot vectorise. This is about 8x faster
+# than the libm calls and accurate to ~1e-11.
+@numba.njit(parallel=True, cache=True, fastmath=True)
+def _holograms_numba(points, px, py, pz, phase, wavenumber, offsets):  # pragma: no cover - jitted
+    n_groups = offsets.shape[0] - 1
+    n_vox = points.shape[0]
+    out = np.empty((n_groups, n_vox))
+    for v in numba.prange(n_vox):
+        vx, vy, vz = points[v, 0], points[v, 1], points[v, 2]
+        for g in range(n_groups):
+            a, b = offsets[g], offsets[g + 1]
+            re = 0.0
+            im = 0.0
+            for i in range(a, b):
+                dx = px[i] - vx
+                dy = py[i] - vy
+                dz = pz[i] - vz
+                t = wavenumber[i] * math.sqrt(dx * dx + dy * dy + dz * dz) - phase[i]
+                t = t - _TWO_PI * math.floor(t * _INV_TWO_PI + 0.5)
+                u = 0.25 * t
+                u2 = u * u
+                s = u * (1.0 + u2 * (-1.0 / 6 + u2 * (1.0 / 120 + u2 * (
+                    -1.0 / 5040 + u2 * (1.0 / 362880 + u2 * (-1.0 / 39916800))))))
+                c = 1.0 + u2 * (-0.5 + u2 * (1.0 / 24 + u2 * (-1.0 / 720 + u2 * (
+                    1.0 / 40320 + u2 * (-1.0 / 3628800 + u2 * (1.0 / 479001600))))))
+                s, c = 2.0 * s * c, c * c - s * s
+                s, c = 2.0 * s * c, c * c - s * s
+                re += c
+                im += s
+            out[g, v] = math.sqrt(re * re + im * im) / (b - a)
+    return out
