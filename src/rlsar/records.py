@@ -209,18 +209,18 @@ def read_reads(path: str | Path) -> Reads:
     bad = np.flatnonzero((phase < 0) | (phase > 2 * math.pi))
     if len(bad):
         i = int(bad[0])
-        raise InputDataError(f"{_where(path, i)}: phase_rad {phase[i]!r} is outside [0, 2π]")
+        raise InputDataError(f"{_where(path, i)}: phase_rad {float(phase[i])!r} is outside [0, 2π]")
     freq = cols["frequency_hz"]
     bad = np.flatnonzero(freq <= 0)
     if len(bad):
         i = int(bad[0])
-        raise InputDataError(f"{_where(path, i)}: frequency_hz {freq[i]!r} is not positive")
+        raise InputDataError(f"{_where(path, i)}: frequency_hz {float(freq[i])!r} is not positive")
     antenna = cols.get("antenna")
     if antenna is not None:
         frac = np.flatnonzero(antenna != np.round(antenna))
         if len(frac):
             i = int(frac[0])
-            raise InputDataError(f"{_where(path, i)}: antenna {antenna[i]!r} is not an integer")
+            raise InputDataError(f"{_where(path, i)}: antenna {float(antenna[i])!r} is not an integer")
     return Reads.from_columns(
         cols["t"], np.char.strip(epc), cols["rssi_dbm"], phase, freq,
         None if antenna is None else antenna.astype(np.int64),
@@ -238,7 +238,7 @@ def read_feedback(path: str | Path) -> Feedback:
     if len(back):
         i = int(back[0]) + 1
         raise InputDataError(
-            f"{_where(path, i)}: time goes backwards ({t[i]!r} after {t[i - 1]!r})"
+            f"{_where(path, i)}: time goes backwards ({float(t[i])!r} after {float(t[i - 1])!r})"
         )
     return Feedback(t, cols["x"], cols["y"])
 
@@ -344,7 +344,7 @@ def _number_column(path: Path, name: str, column: pa.Array) -> np.ndarray:
     bad = np.flatnonzero(~np.isfinite(values))
     if len(bad):
         i = int(bad[0])
-        raise InputDataError(f"{_where(path, i)}: {name} is not a finite number ({values[i]!r})")
+        raise InputDataError(f"{_where(path, i)}: {name} is not a finite number ({float(values[i])!r})")
     return values
 
 

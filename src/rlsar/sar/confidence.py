@@ -45,14 +45,16 @@ def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> floa
 
     Row k of A is ((x_k − x̂)/R_k, (y_k − ŷ)/R_k) with R_k the 3D distance from
     the antenna to the estimate; DoP = sqrt(tr((AᵀA)⁻¹)). A degenerate
-    geometry (fewer than two reads, or all of them on one line through the
-    estimate's projection) gives ``inf``.
+    geometry gives ``inf``: fewer than two reads, rows of A that are
+    collinear, or every antenna position on one straight line (from a line
+    aperture the tag's offset across the line cannot be told from its
+    height, so its horizontal position is not observable).
 
     Args:
         antenna_xyz: antenna position of each read, shape (k, 3) [m].
         estimate: estimated tag position (x̂, ŷ, ẑ) [m].
     """
-    if antenna_xyz.shape[0] < 2:
+    if antenna_xyz.shape[0] < 2 or _on_one_line(antenna_xyz[:, :2]):
         return math.inf
     diff = antenna_xyz - np.asarray(estimate, dtype=np.float64)[None, :]
     r = np.sqrt(np.einsum("ij,ij->i", diff, diff))
@@ -73,3 +75,14 @@ def is_converged(
     """Convergence criteria of thesis eq. 3.13: every bound strict."""
     cx, cy, cz = interval
     return cx < criteria.cx and cy < criteria.cy and cz < criteria.cz and dop < criteria.dop
+
+
+LINE_TOLERANCE_M = 1e-4  # [m] spread across the principal axis below which reads lie on a line
+
+
+def _on_one_line(xy: np.ndarray) -> bool:
+    """True when the antenna positions (k, 2) lie on one straight line (within 0.1 mm)."""
+    centred = xy - xy.mean(axis=0)
+    cov = centred.T @ centred / xy.shape[0]
+    smallest = float(np.linalg.eigvalsh(cov)[0])
+    return smallest < LINE_TOLERANCE_M**2

@@ -1,0 +1,115 @@
+import math
+
+import numpy as np
+import pytest
+
+from rlsar.config import Settings
+from rlsar.records import ScanLog
+from rlsar.sar.localizer import Localizer
+from tests.synthetic import FCC_CHANNELS_HZ, path_log, stop_and_go_log
+
+ON_NODES = {"A": (1.2, 0.8, 0.6), "B": (2.0, 1.5, 1.0), "C": (0.3, 0.2, 0.0), "D": (2.7, 0.4, 1.4)}
+SERPENTINE = [(0.0, 0.0), (3.0, 0.0), (3.0, 0.5), (0.0, 0.5), (0.0, 1.0), (3.0, 1.0),
+              (3.0, 1.5), (0.0, 1.5), (0.0, 2.0), (3.0, 2.0)]
+
+
+def _errors(estimates, truth):
+    return {e.epc: np.abs(np.array(e.position) - np.array(truth[e.epc])) for e in estimates}
+
+
+def test_noise_free_reads_on_tau_init_give_the_grid_node_exactly():
+    est = Localizer(Settings()).update(path_log(ON_NODES))
+    for e in est:
+        np.testing.assert_allclose(e.position, ON_NODES[e.epc], atol=1e-9)
+        assert e.used_reads == e.reads > 3000
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_thesis_noise_keeps_xy_error_below_15_cm(seed):
+    rng = np.random.default_rng(seed)
+    # grid nodes, so that the 0.1 m voxel quantisation does not enter the bound
+    truth = {f"T{i}": (0.1 * rng.integers(3, 28), 0.1 * rng.integers(3, 18), 0.2 * rng.integers(0, 9))
+             for i in range(6)}
+    est = Localizer(Settings()).update(path_log(truth, distance_noise_m=0.015, rng=rng))
+    for epc, err in _errors(est, truth).items():
+        assert err[0] < 0.15 and err[1] < 0.15, (epc, err)
+
+
+def test_incremental_updates_equal_one_update():
+    log = path_log(ON_NODES, distance_noise_m=0.015)
+    parts = [path_log(ON_NODES, waypoints=w, distance_noise_m=0.015, rng=np.random.default_rng(i))
+             for i, w in enumerate([[(0.5, 0.5), (0.5, 1.5)], [(0.5, 1.5), (2.5, 1.5)]])]
+    inc = Localizer(Settings())
+    for p in parts:
+        inc.update(p)
+    one = Localizer(Settings())
+    for p in parts:  # same groups, added in one call
+        one.update(ScanLog(p.feedback, p.reads))
+    np.testing.assert_allclose(inc.hologram("A"), one.hologram("A"))
+    assert log is not None
+
+
+def test_targets_never_read_are_listed_without_position():
+    loc = Localizer(Settings(), targets=["A", "ZZ"])
+    est = {e.epc: e for e in loc.update(path_log(ON_NODES))}
+    assert set(est) == {"A", "ZZ"}
+    assert est["ZZ"].position is None and not est["ZZ"].converged
+    assert est["ZZ"].to_json()["x"] is None and est["ZZ"].to_json()["dop"] is None
+
+
+def test_straight_line_scan_gives_infinite_dop_not_a_crash():
+    log = path_log({"A": (1.5, 1.0, 0.5)}, waypoints=[(0.5, 1.0), (2.5, 1.0)])
+    (e,) = Localizer(Settings()).update(log)
+    assert e.dop == math.inf and not e.converged
+
+
+def test_stop_and_go_localizes_like_a_continuous_scan():
+    truth = {"A": (1.2, 0.8, 0.6), "B": (2.3, 1.3, 0.2)}
+    rng = np.random.default_rng(5)
+    offsets = rng.uniform(0, 2 * np.pi, 4)
+    sg = stop_and_go_log(truth, channel_offsets=offsets, distance_noise_m=0.005, rng=rng)
+    cont = path_log(truth, distance_noise_m=0.005, rng=rng)
+    for combine in ("clusters", "channels"):
+        s = Settings().replace("sar", combine=combine)
+        err_sg = _errors(Localizer(s).update(sg), truth)
+        err_c = _errors(Localizer(s).update(cont), truth)
+        for epc in truth:
+            assert np.linalg.norm(err_sg[epc]) <= np.linalg.norm(err_c[epc]) + 0.11, combine
+
+
+def test_channel_mode_localizes_hopping_reads_the_cluster_mode_cannot():
+    truth = {"A": (1.2, 0.8, 0.6), "B": (2.1, 1.3, 0.8)}
+    rng = np.random.default_rng(7)
+    offsets = rng.uniform(0, 2 * np.pi, 50)
+    log = path_log(truth, frequency_hz=FCC_CHANNELS_HZ, hop_dwell_s=0.2,
+                   channel_offsets=offsets, rate_hz=20.0, distance_noise_m=0.005, rng=rng)
+    channels = Localizer(Settings().replace("sar", combine="channels")).update(log)
+    for epc, err in _errors(channels, truth).items():
+        assert err[0] < 0.15 and err[1] < 0.15, (epc, err)
+    # clusters of one dwell span a few millimetres: their holograms are nearly flat
+    clusters = Localizer(Settings()).update(log)
+    assert all(max(e.interval) > 1.0 for e in clusters)
+
+
+def test_flat_region_and_fine_grid_work():
+    s = Settings().replace("region", z=(0.6, 0.6)).replace("grid", dx=0.02, dy=0.02)
+    s = s.replace("region", x=(1.0, 1.6), y=(0.5, 1.1))
+    (e,) = Localizer(s).update(path_log({"A": (1.2, 0.8, 0.6)}))
+    np.testing.assert_allclose(e.position, (1.2, 0.8, 0.6), atol=1e-9)
+
+
+def test_refinement_finds_an_off_grid_tag_more_closely():
+    truth = {"A": (1.23, 0.86, 0.6)}
+    log = path_log(truth)
+    (coarse,) = Localizer(Settings()).update(log)
+    (fine,) = Localizer(Settings().replace("sar", refine=True)).update(log)
+    err_c = np.linalg.norm(np.array(coarse.position[:2]) - truth["A"][:2])
+    err_f = np.linalg.norm(np.array(fine.position[:2]) - truth["A"][:2])
+    assert err_f < 0.015 < err_c
+
+
+def test_reference_kernel_setting_gives_same_estimates():
+    log = path_log({"A": (1.2, 0.8, 0.6)}, waypoints=[(0.5, 0.5), (1.0, 0.5), (1.0, 1.0)])
+    fast = Localizer(Settings()).update(log)[0]
+    ref = Localizer(Settings().replace("sar", kernel="reference")).update(log)[0]
+    assert fast.position == ref.position and fast.interval == ref.interval

@@ -1,0 +1,63 @@
+import math
+
+import numpy as np
+
+from rlsar.config import Settings
+from rlsar.records import Feedback, Reads
+from rlsar.sar.preprocess import fold_phase, gap_cluster_starts, prepare, synchronise, unwrap_segments
+
+
+def test_unwrap_restores_a_ramp_with_pi_jumps():
+    ramp = np.linspace(0.0, 6 * math.pi, 400)
+    wrapped = np.mod(ramp, math.pi)
+    out = unwrap_segments(wrapped, np.array([0]), math.pi)
+    np.testing.assert_allclose(out - out[0], ramp - ramp[0], atol=1e-12)
+    falling = np.mod(-ramp, math.pi)
+    out = unwrap_segments(falling, np.array([0]), math.pi)
+    np.testing.assert_allclose(out - out[0], -ramp, atol=1e-12)
+
+
+def test_unwrap_restarts_in_each_segment_and_handles_2pi():
+    ramp = np.linspace(0.0, 5 * math.pi, 300)
+    both = np.concatenate([np.mod(ramp, 2 * math.pi), np.mod(ramp + 1.0, 2 * math.pi)])
+    out = unwrap_segments(both, np.array([0, 300]), 2 * math.pi)
+    np.testing.assert_allclose(out[:300], ramp, atol=1e-12)
+    np.testing.assert_allclose(out[300:], ramp + 1.0, atol=1e-12)
+
+
+def test_gap_filter_splits_where_it_should():
+    lam8 = 0.3276 / 8
+    x = np.array([0.0, 0.01, 0.02, 0.02 + lam8 * 1.01, 0.07, 0.08])
+    xy = np.column_stack([x, np.zeros_like(x)])
+    change = np.array([True, False, False, False, False, True])
+    starts = gap_cluster_starts(xy, change, np.full(6, lam8))
+    assert starts.tolist() == [0, 3, 5]
+
+
+def test_synchronise_interpolates_and_drops_outside_span():
+    fb = Feedback.from_columns([10.0, 11.0, 12.0], [0.0, 1.0, 1.0], [0.0, 0.0, 2.0])
+    xy, placed = synchronise(np.array([9.0, 10.5, 11.25, 12.0, 12.5]), fb)
+    assert placed.tolist() == [False, True, True, True, False]
+    np.testing.assert_allclose(xy, [[0.5, 0.0], [1.0, 0.5], [1.0, 2.0]])
+
+
+def test_fold_removes_pi_flips():
+    phase = np.array([0.3, 0.3 + math.pi, 2.0 + math.pi])
+    np.testing.assert_allclose(fold_phase(phase, math.pi), [0.3, 0.3, 2.0])
+
+
+def test_prepare_drops_small_clusters_and_counts_unplaced():
+    n = 12
+    t = np.arange(n, dtype=float)
+    # two runs of 6 reads on one channel, 1 m apart: 2 clusters; reads at t=11 fall outside.
+    x = np.array([0.0] * 6 + [1.0] * 6) + 0.001 * np.arange(n)
+    fb = Feedback.from_columns(t[:-1], x[:-1], np.zeros(n - 1))
+    reads = Reads.from_columns(t, ["A"] * 8 + ["B"] * 4, np.full(n, -50.0),
+                               np.full(n, 1.0), np.full(n, 915e6))
+    out = prepare(reads, fb, Settings())
+    assert out.unplaced_reads == 1
+    assert out.reads_per_tag == {"A": 8, "B": 3}
+    assert set(out.groups) == {"A"}  # B's 3 reads and A's 2-read tail are too few
+    assert out.groups["A"].offsets.tolist() == [0, 6]
+    only_b = prepare(reads, fb, Settings(), targets=["B", "C"])
+    assert only_b.reads_per_tag == {"B": 3} and only_b.groups == {}

@@ -1,0 +1,105 @@
+import math
+
+import numpy as np
+import pytest
+
+from rlsar.errors import InputDataError
+from rlsar.records import (
+    Move, Reads, read_feedback, read_reads, read_scene, read_trajectory, write_feedback,
+    write_reads, write_scene, write_trajectory, scene_from_dict,
+)
+from tests.synthetic import path_log
+
+HEADER = "t,epc,rssi_dbm,phase_rad,frequency_hz\n"
+GOOD = "1.0,E200A1,-55.0,1.0,915e6\n"
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_round_trip(tmp_path, suffix):
+    log = path_log({"E2001": (1.0, 1.0, 0.5), "0042": (2.0, 1.0, 0.2)})
+    write_reads(log.reads, tmp_path / f"m{suffix}")
+    write_feedback(log.feedback, tmp_path / f"f{suffix}")
+    reads = read_reads(tmp_path / f"m{suffix}")
+    fb = read_feedback(tmp_path / f"f{suffix}")
+    for col in ("t", "rssi_dbm", "phase_rad", "frequency_hz", "antenna"):
+        np.testing.assert_array_equal(getattr(reads, col), getattr(log.reads, col))
+    assert reads.epc.tolist() == log.reads.epc.tolist()  # "0042" stays text
+    np.testing.assert_array_equal(fb.x, log.feedback.x)
+
+
+def _write(tmp_path, text, name="m.csv"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    ("body", "needle"),
+    [
+        ("t,epc,rssi_dbm,phase_rad\n1,E1,-50,1\n", "missing column frequency_hz"),
+        (HEADER + GOOD + "2.0,E200A1,-55.0,abc,915e6\n", "row 2 (line 3): phase_rad is not a number"),
+        (HEADER + GOOD + GOOD + "3.0,E200A1,nan,1.0,915e6\n", "row 3 (line 4): rssi_dbm is not a finite"),
+        (HEADER + GOOD + '2.0,"",-55.0,1.0,915e6\n', "row 2 (line 3): epc is empty"),
+        (HEADER + GOOD + "2.0,E1,-55.0,,915e6\n", "row 2 (line 3): phase_rad is not a number"),
+        (HEADER + "1.0,E1,-55.0,7.0,915e6\n", "row 1 (line 2): phase_rad 7.0 is outside"),
+        (HEADER + "1.0,E1,-55.0,1.0,-5\n", "row 1 (line 2): frequency_hz"),
+    ],
+)
+def test_bad_measurements_name_file_and_row(tmp_path, body, needle):
+    p = _write(tmp_path, body)
+    with pytest.raises(InputDataError) as info:
+        read_reads(p)
+    msg = str(info.value)
+    assert needle in msg and str(p) in msg and "\n" not in msg
+
+
+def test_bad_feedback(tmp_path):
+    p = _write(tmp_path, "t,x,y\n1.0,0.5,0.5\n", "f.csv")
+    with pytest.raises(InputDataError, match="at least 2 rows"):
+        read_feedback(p)
+    p = _write(tmp_path, "t,x,y\n1.0,0.5,0.5\n2.0,0.6,0.5\n1.5,0.7,0.5\n", "f.csv")
+    with pytest.raises(InputDataError, match=r"row 3 \(line 4\): time goes backwards"):
+        read_feedback(p)
+    with pytest.raises(InputDataError, match="file not found"):
+        read_feedback(tmp_path / "nope.csv")
+
+
+def test_parquet_nan_names_row(tmp_path):
+    reads = Reads.from_columns([1.0, 2.0], ["A", "B"], [-50.0, math.nan], [1.0, 1.0], [915e6] * 2)
+    write_reads(reads, tmp_path / "m.parquet")
+    with pytest.raises(InputDataError, match="row 2: rssi_dbm"):
+        read_reads(tmp_path / "m.parquet")
+
+
+def test_trajectory_and_scene_round_trip(tmp_path):
+    moves = [Move(0.5, 0.5, 1000.0, True), Move(1.0, 0.5, 2000.0, False)]
+    write_trajectory(moves, tmp_path / "t.json")
+    assert read_trajectory(tmp_path / "t.json") == moves
+    scene = scene_from_dict({"track": {"x": [0, 3], "y": [0, 2], "antenna_z": 2.4},
+                             "tags": [{"epc": "A", "x": 1, "y": 1, "z": 0.5, "los": False}],
+                             "furniture": [{"kind": "shelf"}]})
+    write_scene(scene, tmp_path / "s.json")
+    again = read_scene(tmp_path / "s.json")
+    assert again == scene and again.tags[0].los is False and "furniture" in again.extra
+
+
+@pytest.mark.parametrize(
+    ("data", "needle"),
+    [
+        ({"tags": [{"epc": "A", "x": 1, "y": 1}]}, "tag 1: missing key z"),
+        ({"tags": [{"epc": "", "x": 1, "y": 1, "z": 1}]}, "tag 1: epc"),
+        ({"tags": [{"epc": "A", "x": 1, "y": 1, "z": 1}, {"epc": "A", "x": 1, "y": 1, "z": 1}]},
+         "tag 2: epc A appears twice"),
+        ({"tags": [{"epc": "A", "x": "a", "y": 1, "z": 1}]}, "tag 1: x must be"),
+        ({"tags": [], "track": {"x": [3, 0]}}, "track.x"),
+    ],
+)
+def test_bad_scene(data, needle):
+    with pytest.raises(InputDataError, match=needle):
+        scene_from_dict(data, "s.json")
+
+
+def test_bad_trajectory(tmp_path):
+    p = _write(tmp_path, '[{"x": 1, "y": 1}, {"x": 1, "y": 1, "speed_mm_min": -3}]', "t.json")
+    with pytest.raises(InputDataError, match="move 2: speed_mm_min must be positive"):
+        read_trajectory(p)
