@@ -14,10 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, get_type_hints
 
-from rlsar.errors import ConfigError
+from rlsar.errors import ConfigError, TrackError
 
 Span = tuple[float, float]
 SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
+BOUND_TOLERANCE_M = 1e-9  # [m] rounding allowance at the track ends
 
 
 def _span(lo: float, hi: float) -> Span:
@@ -37,6 +38,23 @@ class TrackConfig:
         _increasing("track.x", self.x)
         _increasing("track.y", self.y)
         _positive("track.speed_mm_min", self.speed_mm_min)
+
+    def contains(self, x: float, y: float) -> bool:
+        """Whether (x, y) [m] lies within the track bounds."""
+        tol = BOUND_TOLERANCE_M
+        return (self.x[0] - tol <= x <= self.x[1] + tol) and (self.y[0] - tol <= y <= self.y[1] + tol)
+
+    def require(self, x: float, y: float, where: str = "setpoint") -> None:
+        """Refuse a setpoint outside the track bounds: it is never clamped.
+
+        Raises:
+            TrackError: naming the setpoint and the bounds.
+        """
+        if not self.contains(x, y):
+            raise TrackError(
+                f"{where} ({x:.4f}, {y:.4f}) m is outside the track bounds "
+                f"x [{self.x[0]}, {self.x[1]}], y [{self.y[0]}, {self.y[1]}]"
+            )
 
 
 @dataclass(frozen=True)
@@ -136,6 +154,60 @@ class ConvergenceConfig:
 
 
 @dataclass(frozen=True)
+class SimConfig:
+    """The simulated track and reader (thesis §4.2); sources in docs/simulator.md.
+
+    ``preset = "thesis"`` is the thesis-faithful simulator (one 915 MHz
+    channel, no multipath); ``"realistic"`` turns on FCC frequency hopping and
+    multipath unless ``hopping`` or ``multipath`` is given explicitly.
+    """
+
+    preset: str = "thesis"
+    read_rate_hz: float = 400.0  # [reads/s] total, shared by the tags in the field (M6e: up to 750)
+    feedback_hz: float = 10.0  # [Hz] position reports, a polled grbl status
+    feedback_jitter_s: float = 0.002  # [s] standard deviation of the report times
+    tx_power_dbm: float = 30.0  # [dBm] conducted, the FCC limit for a 6 dBi antenna
+    reader_gain_dbi: float = 9.0  # [dBic] circular patch (MT-242025 class)
+    beamwidth_deg: float = 70.0  # [deg] half-power beamwidth of the downward pattern
+    sidelobe_db: float = -20.0  # [dB] floor of the pattern below its peak
+    tag_gain_dbi: float = 2.0  # [dBi] dipole inlay
+    polarization_loss_db: float = 3.0  # [dB] each way: circular reader, linear tag
+    cable_loss_db: float = 1.0  # [dB] each way
+    backscatter_loss_db: float = 20.0  # [dB] modulation loss and tag efficiency (calibrated)
+    nlos_loss_db: float = 10.0  # [dB] each way through a shelf compartment
+    rssi_noise_db: float = 1.0  # [dB] standard deviation of the reported RSSI
+    distance_noise_m: float = 0.015  # [m] n_r: uniform ±n_r on the distance (thesis §4.2)
+    phase_noise_rad: float = 0.087  # [rad] reader phase noise, Gaussian σ (about 5°)
+    hopping: bool = False  # 50 FCC channels 902.75–927.25 MHz with per-channel offsets
+    dwell_s: float = 0.2  # [s] time on one channel when hopping
+    multipath: bool = False  # floor reflection and shelf surfaces
+    floor_reflection: float = 0.3  # amplitude reflection coefficient of the floor
+    surface_reflection: float = 0.2  # amplitude reflection coefficient of furniture sides
+
+    def check(self) -> None:
+        _choice("sim.preset", self.preset, ("thesis", "realistic"))
+        for key in ("read_rate_hz", "feedback_hz", "beamwidth_deg", "dwell_s"):
+            _positive(f"sim.{key}", getattr(self, key))
+        for key in ("feedback_jitter_s", "rssi_noise_db", "distance_noise_m", "phase_noise_rad",
+                    "polarization_loss_db", "cable_loss_db", "backscatter_loss_db",
+                    "nlos_loss_db"):
+            if getattr(self, key) < 0:
+                raise ConfigError(f"sim.{key}: must not be negative, got {getattr(self, key)}")
+        if self.feedback_jitter_s * 4 >= 1.0 / self.feedback_hz:
+            raise ConfigError("sim.feedback_jitter_s: must be well below the report period")
+        for key in ("floor_reflection", "surface_reflection"):
+            if not 0 <= getattr(self, key) < 1:
+                raise ConfigError(f"sim.{key}: must be in [0, 1), got {getattr(self, key)}")
+
+    @staticmethod
+    def preset_defaults(values: dict[str, Any]) -> dict[str, Any]:
+        """Fill the keys a preset implies, leaving explicitly given keys alone."""
+        if values.get("preset") == "realistic":
+            values = {"hopping": True, "multipath": True, **values}
+        return values
+
+
+@dataclass(frozen=True)
 class Settings:
     """Every setting of one rlsar run; sections mirror the TOML tables."""
 
@@ -145,6 +217,7 @@ class Settings:
     radio: RadioConfig = field(default_factory=RadioConfig)
     sar: SarConfig = field(default_factory=SarConfig)
     convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
 
     def check(self) -> None:
         for f in dataclasses.fields(self):
@@ -218,6 +291,8 @@ def _section_from_dict(section: str, cls: type, values: dict[str, Any]) -> Any:
         if key not in known:
             raise ConfigError(f"unknown key {name} (known: {', '.join(sorted(known))})")
         kwargs[key] = _coerce(name, hints[key], value)
+    if hasattr(cls, "preset_defaults"):
+        kwargs = cls.preset_defaults(kwargs)
     return cls(**kwargs)
 
 

@@ -35,18 +35,37 @@ def test_thesis_noise_keeps_xy_error_below_15_cm(seed):
         assert err[0] < 0.15 and err[1] < 0.15, (epc, err)
 
 
-def test_incremental_updates_equal_one_update():
-    log = path_log(ON_NODES, distance_noise_m=0.015)
-    parts = [path_log(ON_NODES, waypoints=w, distance_noise_m=0.015, rng=np.random.default_rng(i))
-             for i, w in enumerate([[(0.5, 0.5), (0.5, 1.5)], [(0.5, 1.5), (2.5, 1.5)]])]
-    inc = Localizer(Settings())
-    for p in parts:
-        inc.update(p)
-    one = Localizer(Settings())
-    for p in parts:  # same groups, added in one call
-        one.update(ScanLog(p.feedback, p.reads))
-    np.testing.assert_allclose(inc.hologram("A"), one.hologram("A"))
-    assert log is not None
+def _split(log, t_cut):
+    from rlsar.records import Feedback
+
+    fb, rd = log.feedback, log.reads
+    k = int(np.searchsorted(fb.t, t_cut))
+    part = []
+    for lo, hi, ra, rb in ((0, k + 1, -np.inf, fb.t[k]), (k, len(fb), fb.t[k], np.inf)):
+        sel = (rd.t >= ra) & (rd.t < rb) if rb != np.inf else (rd.t >= ra)
+        part.append(ScanLog(Feedback(fb.t[lo:hi], fb.x[lo:hi], fb.y[lo:hi]), rd.take(sel)))
+    return part
+
+
+@pytest.mark.parametrize("combine", ["clusters", "channels"])
+def test_scans_split_mid_path_equal_one_scan(combine):
+    log = path_log(ON_NODES, distance_noise_m=0.015, frequency_hz=FCC_CHANNELS_HZ[:3])
+    settings = Settings().replace("sar", combine=combine)
+    whole = Localizer(settings)
+    whole.update(log)
+    inc = Localizer(settings)
+    for part in _split(log, log.feedback.t[0] + 150.0):
+        inc.update(part)
+    for epc in ON_NODES:
+        np.testing.assert_allclose(inc.hologram(epc), whole.hologram(epc), rtol=1e-9, atol=1e-9)
+        assert inc.antenna_positions(epc).shape == whole.antenna_positions(epc).shape
+
+
+def test_clusters_below_five_reads_are_dropped():
+    log = path_log({"A": (1.2, 0.8, 0.6)}, waypoints=[(0.5, 0.5), (0.5, 0.501)], rate_hz=800.0)
+    short = ScanLog(log.feedback, log.reads.take(np.arange(4)))
+    (e,) = Localizer(Settings()).update(short)
+    assert e.reads == 4 and e.used_reads == 0 and e.position is None
 
 
 def test_targets_never_read_are_listed_without_position():

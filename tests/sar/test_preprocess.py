@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from rlsar.config import Settings
 from rlsar.records import Feedback, Reads
@@ -57,7 +58,26 @@ def test_prepare_drops_small_clusters_and_counts_unplaced():
     out = prepare(reads, fb, Settings())
     assert out.unplaced_reads == 1
     assert out.reads_per_tag == {"A": 8, "B": 3}
-    assert set(out.groups) == {"A"}  # B's 3 reads and A's 2-read tail are too few
-    assert out.groups["A"].offsets.tolist() == [0, 6]
+    assert out.groups["A"].sizes.tolist() == [6, 2]  # split at the 1 m gap
+    assert out.groups["B"].sizes.tolist() == [3]
     only_b = prepare(reads, fb, Settings(), targets=["B", "C"])
-    assert only_b.reads_per_tag == {"B": 3} and only_b.groups == {}
+    assert only_b.reads_per_tag == {"B": 3} and set(only_b.groups) == {"B"}
+    # the last read of each key is the tail a later scan may continue
+    assert out.tails[("A", 1, 915000)].xy == pytest.approx((1.007, 0.0))
+
+
+def test_a_later_scan_continues_the_open_cluster_and_unwraps_onward():
+    t = np.arange(20, dtype=float)
+    x = 0.002 * np.arange(20)
+    ramp = 40.0 * x  # rad, grows past pi
+    fb = Feedback.from_columns(t, x, np.zeros(20))
+    reads = Reads.from_columns(t, ["A"] * 20, np.full(20, -50.0), np.mod(ramp, math.pi),
+                               np.full(20, 915e6))
+    first = prepare(reads.take(np.arange(10)), fb, Settings())
+    second = prepare(reads.take(np.arange(10, 20)), fb, Settings(), tails=first.tails)
+    assert second.groups["A"].continues.tolist() == [True]
+    joined = np.concatenate([first.groups["A"].phase_rad, second.groups["A"].phase_rad])
+    np.testing.assert_allclose(np.diff(joined), np.diff(ramp), atol=1e-12)
+    far = Reads.from_columns([30.0], ["A"], [-50.0], [0.1], [915e6])
+    fb_far = Feedback.from_columns([29.0, 31.0], [1.0, 1.0], [1.0, 1.0])
+    assert not prepare(far, fb_far, Settings(), tails=first.tails).groups["A"].continues[0]

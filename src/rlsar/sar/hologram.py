@@ -4,10 +4,12 @@ For a group of N reads with antenna positions a_i, compared phases φ_i and
 wavenumbers k_i = 4π/λ_i (round trip, so k_i·|a_i − v| = 2π d_i/λ_i of
 eq. 3.8), the likelihood of voxel v is
 
-    P(v) = | (1/N) Σ_i exp(j (k_i |a_i − v| − φ_i)) |
+    P(v) = | S(v) | / N,   S(v) = Σ_i exp(j (k_i |a_i − v| − φ_i))
 
-Two kernels compute it and pass the same tests: :func:`holograms_reference`
-(plain numpy) and :func:`holograms_fast` (numba, parallel over voxels).
+The kernels return the complex sums S, so that a cluster that grows over
+several scans is updated by adding the new reads' sums. Two kernels pass the
+same tests: :func:`holograms_reference` (plain numpy) and
+:func:`holograms_fast` (numba, parallel over voxels).
 """
 
 from __future__ import annotations
@@ -69,16 +71,16 @@ def _axis(lo: float, hi: float, step: float) -> np.ndarray:
 
 
 def holograms_reference(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
-    """Eq. 3.8 for every group, plain numpy.
+    """The sums S_g(v) of eq. 3.8 for every group, plain numpy.
 
     Args:
         points: voxel centres, shape (M, 3) [m].
         groups: the tag's coherent groups.
 
     Returns:
-        Likelihoods P_s(v), shape (G, M), float64.
+        Complex sums, shape (G, M), complex128; P_g = |S_g| / N_g.
     """
-    out = np.zeros((groups.n_groups, points.shape[0]))
+    out = np.zeros((groups.n_groups, points.shape[0]), dtype=np.complex128)
     for g in range(groups.n_groups):
         a, b = groups.offsets[g], groups.offsets[g + 1]
         acc = np.zeros(points.shape[0], dtype=np.complex128)
@@ -89,14 +91,14 @@ def holograms_reference(points: np.ndarray, groups: CoherentGroups) -> np.ndarra
             dist = np.sqrt(np.einsum("rvk,rvk->rv", diff, diff))
             arg = groups.wavenumber[lo:hi, None] * dist - groups.phase_rad[lo:hi, None]
             acc += np.exp(1j * arg).sum(axis=0)
-        out[g] = np.abs(acc) / (b - a)
+        out[g] = acc
     return out
 
 
 def holograms_fast(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
-    """Eq. 3.8 for every group, compiled with numba; equals the reference to about 1e-11."""
+    """The sums of eq. 3.8, compiled with numba; equal to the reference to about 1e-11 per read."""
     if groups.n_groups == 0:
-        return np.zeros((0, points.shape[0]))
+        return np.zeros((0, points.shape[0]), dtype=np.complex128)
     pos = np.asarray(groups.positions, dtype=np.float64)
     return _holograms_numba(
         np.ascontiguousarray(points, dtype=np.float64),
@@ -124,7 +126,7 @@ _INV_TWO_PI = 1.0 / _TWO_PI
 def _holograms_numba(points, px, py, pz, phase, wavenumber, offsets):  # pragma: no cover - jitted
     n_groups = offsets.shape[0] - 1
     n_vox = points.shape[0]
-    out = np.empty((n_groups, n_vox))
+    out = np.empty((n_groups, n_vox), dtype=np.complex128)
     for v in numba.prange(n_vox):
         vx, vy, vz = points[v, 0], points[v, 1], points[v, 2]
         for g in range(n_groups):
@@ -147,5 +149,5 @@ def _holograms_numba(points, px, py, pz, phase, wavenumber, offsets):  # pragma:
                 s, c = 2.0 * s * c, c * c - s * s
                 re += c
                 im += s
-            out[g, v] = math.sqrt(re * re + im * im) / (b - a)
+            out[g, v] = complex(re, im)
     return out

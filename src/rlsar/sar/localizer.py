@@ -5,10 +5,18 @@ eq. 3.9 and the antenna positions of the reads it used. Each call to
 :meth:`Localizer.update` preprocesses one scan, adds each new coherent
 group's hologram weighted by its own maximum, and re-estimates only the tags
 that received reads: nothing is recomputed from the start of the session.
+
+Clusters that may continue into the next scan stay *open*: the localizer
+keeps their complex sum S (eq. 3.8) and read count, and when new reads extend
+one, its old weighted hologram is taken out of P_m and the new one put in,
+so the result equals clustering the whole session at once. Memory per tag is
+one float64 hologram (8 B × voxels) plus, per open cluster, a complex sum and
+its weighted hologram (24 B × voxels), plus 24 B per used read for the DoP.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
@@ -19,7 +27,7 @@ from rlsar.config import Settings
 from rlsar.records import ScanLog
 from rlsar.sar.confidence import confidence_interval, dilution_of_precision, is_converged
 from rlsar.sar.hologram import KERNELS, VoxelGrid
-from rlsar.sar.preprocess import CoherentGroups, prepare
+from rlsar.sar.preprocess import ClusterTail, CoherentGroups, GroupKey, prepare
 
 
 @dataclass(frozen=True)
@@ -60,12 +68,24 @@ def _finite_or_none(value: float) -> float | None:
 
 
 @dataclass
+class _Cluster:
+    """A cluster that may still grow: its complex sum, read count and current contribution."""
+
+    total: np.ndarray  # S of eq. 3.8, complex (M,)
+    n: int
+    contribution: np.ndarray | None = None  # w · P of eq. 3.9 while counted, (M,)
+    pending: list[np.ndarray] = field(default_factory=list)  # antenna rows not yet counted
+    parts: list[CoherentGroups] = field(default_factory=list)  # reads, kept for refinement
+    weight: float = 0.0
+
+
+@dataclass
 class _TagState:
     hologram: np.ndarray
     reads: int = 0
     antenna_parts: list[np.ndarray] = field(default_factory=list)
-    groups: list[CoherentGroups] = field(default_factory=list)
-    weights: list[np.ndarray] = field(default_factory=list)
+    open: dict[GroupKey, _Cluster] = field(default_factory=dict)
+    refine_clusters: list[_Cluster] = field(default_factory=list)
     estimate: TagEstimate | None = None
 
     def antenna_xyz(self) -> np.ndarray:
@@ -89,6 +109,7 @@ class Localizer:
         self._kernel = KERNELS[settings.sar.kernel]
         self._fixed_targets = targets is not None
         self._tags: dict[str, _TagState] = {}
+        self._tails: dict[GroupKey, ClusterTail] = {}
         self.unplaced_reads = 0
         for epc in targets or ():
             self._state(epc)
@@ -108,24 +129,59 @@ class Localizer:
     def update(self, log: ScanLog) -> list[TagEstimate]:
         """Add one scan's reads and return every target's estimate."""
         targets = list(self._tags) if self._fixed_targets else None
-        prepared = prepare(log.reads, log.feedback, self.settings, targets)
+        prepared = prepare(log.reads, log.feedback, self.settings, targets, self._tails)
         self.unplaced_reads += prepared.unplaced_reads
-        touched: set[str] = set()
         for epc, count in prepared.reads_per_tag.items():
-            self._state(epc).reads += count
-            touched.add(epc)
-        for epc, groups in prepared.groups.items():
             state = self._state(epc)
-            per_group = self._kernel(self.points, groups)
-            weights = per_group.max(axis=1)
-            state.hologram += weights @ per_group  # eq. 3.9
-            state.antenna_parts.append(groups.positions)
-            if self.settings.sar.refine:
-                state.groups.append(groups)
-                state.weights.append(weights)
-        for epc in touched:
-            self._tags[epc].estimate = None
+            state.reads += count
+            state.estimate = None
+        for epc, groups in prepared.groups.items():
+            self._add_groups(self._state(epc), groups)
+        self._tails.update(prepared.tails)
+        self._close_far_clusters(log)
         return self.estimates()
+
+    def _add_groups(self, state: _TagState, groups: CoherentGroups) -> None:
+        """Fold new groups into their clusters and the global hologram (eq. 3.9)."""
+        sums = self._kernel(self.points, groups)
+        minimum = self.settings.sar.min_cluster_reads
+        refine = self.settings.sar.refine
+        for g, key in enumerate(groups.keys):
+            a, b = int(groups.offsets[g]), int(groups.offsets[g + 1])
+            cluster = state.open.get(key) if groups.continues[g] else None
+            if cluster is None:
+                cluster = _Cluster(sums[g].copy(), 0)
+                if refine:
+                    state.refine_clusters.append(cluster)
+            else:
+                cluster.total += sums[g]
+            cluster.n += b - a
+            cluster.pending.append(groups.positions[a:b])
+            if refine:
+                cluster.parts.append(groups.group(g))
+            state.open[key] = cluster
+            if cluster.n >= minimum:
+                likelihood = np.abs(cluster.total) / cluster.n  # eq. 3.8
+                cluster.weight = float(likelihood.max())
+                new = cluster.weight * likelihood
+                if cluster.contribution is not None:
+                    state.hologram -= cluster.contribution
+                state.hologram += new
+                cluster.contribution = new
+                state.antenna_parts.extend(cluster.pending)
+                cluster.pending = []
+
+    def _close_far_clusters(self, log: ScanLog) -> None:
+        """Forget open clusters the antenna has left: no later read can continue them."""
+        if len(log.feedback) == 0:
+            return
+        end = (float(log.feedback.x[-1]), float(log.feedback.y[-1]))
+        for key, tail in list(self._tails.items()):
+            if math.hypot(end[0] - tail.xy[0], end[1] - tail.xy[1]) > tail.max_gap_m:
+                del self._tails[key]
+                state = self._tags.get(key[0])
+                if state is not None:
+                    state.open.pop(key, None)
 
     def estimates(self) -> list[TagEstimate]:
         """Every target's current estimate, in target order."""
@@ -174,7 +230,11 @@ class Localizer:
             axes.append(axis[(axis >= lo - 1e-9) & (axis <= hi + 1e-9)])
         gx, gy, gz = np.meshgrid(*axes, indexing="ij")
         fine = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
-        total = np.zeros(fine.shape[0])
-        for groups, weights in zip(state.groups, state.weights, strict=True):
-            total += weights @ self._kernel(fine, groups)
-        return fine[int(np.argmax(total))]
+        counted = [c for c in state.refine_clusters if c.contribution is not None]
+        if not counted:
+            return centre
+        merged = CoherentGroups.concat(
+            [CoherentGroups.concat(c.parts).merged() for c in counted])
+        likelihood = np.abs(self._kernel(fine, merged)) / merged.sizes[:, None]
+        weights = np.array([c.weight for c in counted])
+        return fine[int(np.argmax(weights @ likelihood))]

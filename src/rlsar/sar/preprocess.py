@@ -6,13 +6,19 @@ can be summed coherently in one hologram (eq. 3.8). With ``combine =
 unwrapped by eq. 3.7; with ``combine = "channels"`` a group is every read of
 one channel, compared with the doubled phase when the reader is π-ambiguous
 so that no unwrapping is needed.
+
+A cluster does not end with a scan: the next scan starts where the antenna
+stopped, so a group whose first read lies within the maximum gap of the
+previous scan's last read of the same tag and channel *continues* that
+cluster (its phase unwrapped onward from the cluster's last phase). The
+caller passes the previous scan's :class:`ClusterTail` per key.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -20,6 +26,23 @@ from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.records import Feedback, Reads
 
 CHANNEL_RESOLUTION_HZ = 1e3  # reads within 1 kHz are on the same channel (readers report kHz)
+
+GroupKey = tuple[str, int, int]  # (EPC, reader antenna port, channel in kHz)
+
+
+@dataclass(frozen=True)
+class ClusterTail:
+    """The last read of a cluster, which a later scan may continue.
+
+    Attributes:
+        xy: antenna (x, y) of that read [m].
+        phase_rad: its compared phase (unwrapped) [rad].
+        max_gap_m: the gap beyond which a new read starts a new cluster [m].
+    """
+
+    xy: tuple[float, float]
+    phase_rad: float
+    max_gap_m: float
 
 
 @dataclass(frozen=True)
@@ -33,12 +56,16 @@ class CoherentGroups:
         wavenumber: phase per metre of one-way distance, 4π/λ (or 8π/λ when the
             phase is doubled) [rad/m], shape (n,).
         offsets: group g holds rows ``offsets[g]:offsets[g + 1]``, shape (G + 1,).
+        keys: the (EPC, antenna, channel) of each group.
+        continues: whether group g continues the open cluster of its key, shape (G,).
     """
 
     positions: np.ndarray
     phase_rad: np.ndarray
     wavenumber: np.ndarray
     offsets: np.ndarray
+    keys: tuple[GroupKey, ...] = ()
+    continues: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     @property
     def n_groups(self) -> int:
@@ -49,6 +76,39 @@ class CoherentGroups:
     def n_reads(self) -> int:
         """Number of reads in all groups."""
         return int(self.phase_rad.shape[0])
+
+    @property
+    def sizes(self) -> np.ndarray:
+        """Reads in each group, shape (G,)."""
+        return np.diff(self.offsets)
+
+    def group(self, g: int) -> CoherentGroups:
+        """Group g alone."""
+        a, b = int(self.offsets[g]), int(self.offsets[g + 1])
+        return CoherentGroups(self.positions[a:b], self.phase_rad[a:b], self.wavenumber[a:b],
+                              np.array([0, b - a], dtype=np.int64), (self.keys[g],),
+                              self.continues[g:g + 1])
+
+    def merged(self) -> CoherentGroups:
+        """All rows as one group."""
+        return CoherentGroups(self.positions, self.phase_rad, self.wavenumber,
+                              np.array([0, self.n_reads], dtype=np.int64),
+                              self.keys[:1], self.continues[:1])
+
+    @staticmethod
+    def concat(parts: list[CoherentGroups]) -> CoherentGroups:
+        """Groups of several tables back to back."""
+        if not parts:
+            return CoherentGroups.empty()
+        sizes = np.concatenate([p.sizes for p in parts])
+        return CoherentGroups(
+            np.concatenate([p.positions for p in parts]),
+            np.concatenate([p.phase_rad for p in parts]),
+            np.concatenate([p.wavenumber for p in parts]),
+            np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
+            tuple(k for p in parts for k in p.keys),
+            np.concatenate([p.continues for p in parts]),
+        )
 
     @classmethod
     def empty(cls) -> CoherentGroups:
@@ -61,16 +121,20 @@ class PreparedScan:
     """A scan after preprocessing.
 
     Attributes:
-        groups: coherent groups per target EPC that has any.
+        groups: coherent groups per target EPC that has any, of every size (the
+            minimum read count is applied by the caller, since a cluster may
+            still grow in the next scan).
         reads_per_tag: placed reads of each target EPC (before the gap filter).
         unplaced_reads: reads outside the feedback time span, dropped (eq. 3.5 cannot place them).
         seen: every EPC in the scan's placed reads.
+        tails: the last read of the last group of each key, for the next scan.
     """
 
     groups: dict[str, CoherentGroups]
     reads_per_tag: dict[str, int]
     unplaced_reads: int
     seen: tuple[str, ...]
+    tails: dict[GroupKey, ClusterTail]
 
 
 def fold_phase(phase_rad: np.ndarray, period_rad: float) -> np.ndarray:
@@ -141,6 +205,7 @@ def prepare(
     feedback: Feedback,
     settings: Settings,
     targets: Iterable[str] | None = None,
+    tails: Mapping[GroupKey, ClusterTail] | None = None,
 ) -> PreparedScan:
     """Run the whole §3.2.2 preprocessing on one scan.
 
@@ -149,20 +214,24 @@ def prepare(
         feedback: the scan's position reports Ω (eq. 3.2).
         settings: the run's settings (radio, sar, track).
         targets: the target set S_t; ``None`` takes every EPC seen.
+        tails: open clusters of earlier scans, which this scan's reads may continue.
     """
+    tails = tails or {}
     xy, placed = synchronise(reads.t, feedback)
     unplaced = int(len(reads) - placed.sum())
     r = reads.take(placed)
     seen = tuple(np.unique(r.epc).tolist()) if len(r) else ()
-    wanted = set(seen) if targets is None else set(targets)
     if len(r) and targets is not None:
-        mask = np.isin(r.epc, list(wanted))
+        mask = np.isin(r.epc, list(set(targets)))
         r, xy = r.take(mask), xy[mask]
-    epcs, tag_index = np.unique(r.epc, return_inverse=True) if len(r) else ([], np.zeros(0, int))
-    counts = np.bincount(tag_index, minlength=len(epcs)) if len(r) else np.zeros(0, int)
+    if len(r) == 0:
+        return PreparedScan({}, {}, unplaced, seen, {})
+    epcs, tag_index = np.unique(r.epc, return_inverse=True)
+    counts = np.bincount(tag_index, minlength=len(epcs))
     reads_per_tag = {str(e): int(c) for e, c in zip(epcs, counts, strict=True)}
 
     period = settings.radio.phase_period_rad
+    sar = settings.sar
     phase = fold_phase(r.phase_rad, period)
     channel = np.round(r.frequency_hz / CHANNEL_RESOLUTION_HZ).astype(np.int64)
     order = np.lexsort((r.t, channel, r.antenna, tag_index))
@@ -171,33 +240,50 @@ def prepare(
     wavelength = SPEED_OF_LIGHT / r.frequency_hz[order]
     n = order.shape[0]
     key_change = np.zeros(n, dtype=bool)
-    if n:
-        key_change[1:] = (np.diff(tag_s) != 0) | (np.diff(ant_s) != 0) | (np.diff(ch_s) != 0)
-        key_change[0] = True
+    key_change[1:] = (np.diff(tag_s) != 0) | (np.diff(ant_s) != 0) | (np.diff(ch_s) != 0)
+    key_change[0] = True
 
-    sar = settings.sar
     if sar.combine == "clusters":
-        starts = gap_cluster_starts(xy_s, key_change, sar.max_gap_wavelengths * wavelength)
+        max_gap = sar.max_gap_wavelengths * wavelength
+        starts = gap_cluster_starts(xy_s, key_change, max_gap)
         compare = unwrap_segments(phase_s, starts, period)
         wavenumber = 4.0 * math.pi / wavelength
     else:
+        max_gap = np.full(n, np.inf)
         starts = np.flatnonzero(key_change)
         doubled = settings.radio.phase_range == "pi"
         compare = 2.0 * phase_s if doubled else phase_s
         wavenumber = (8.0 if doubled else 4.0) * math.pi / wavelength
-
     ends = np.append(starts[1:], n).astype(np.int64)
-    sizes = ends - starts
-    keep = sizes >= sar.min_cluster_reads
+
+    keys = [(str(epcs[tag_s[a]]), int(ant_s[a]), int(ch_s[a])) for a in starts]
+    continues = np.zeros(starts.shape[0], dtype=bool)
+    for g, a in enumerate(starts):
+        tail = tails.get(keys[g]) if key_change[a] else None
+        if tail is None:
+            continue
+        gap = math.hypot(xy_s[a, 0] - tail.xy[0], xy_s[a, 1] - tail.xy[1])
+        if gap <= max_gap[a]:
+            continues[g] = True
+            if sar.combine == "clusters":  # unwrap onward from the cluster's last phase
+                shift = period * round((tail.phase_rad - compare[a]) / period)
+                compare[a:ends[g]] += shift
+
     positions = np.column_stack([xy_s, np.full(n, settings.track.antenna_z)])
     groups: dict[str, CoherentGroups] = {}
-    group_tag = tag_s[starts[keep]] if n else np.zeros(0, int)
+    group_tag = tag_s[starts]
     for ti in np.unique(group_tag):
-        sel = keep & (tag_s[starts] == ti)
-        s, e = starts[sel], ends[sel]
-        rows = np.concatenate([np.arange(a, b) for a, b in zip(s, e, strict=True)])
-        offsets = np.concatenate([[0], np.cumsum(e - s)]).astype(np.int64)
+        sel = np.flatnonzero(group_tag == ti)
+        a, b = int(starts[sel[0]]), int(ends[sel[-1]])  # a tag's groups are contiguous rows
+        offsets = np.concatenate([starts[sel] - a, [b - a]]).astype(np.int64)
         groups[str(epcs[ti])] = CoherentGroups(
-            positions[rows], compare[rows], wavenumber[rows], offsets
+            positions[a:b], compare[a:b], wavenumber[a:b], offsets,
+            tuple(keys[g] for g in sel), continues[sel],
         )
-    return PreparedScan(groups, reads_per_tag, unplaced, seen)
+    last_of_key = np.append(key_change[1:], True)
+    new_tails = {
+        keys[np.searchsorted(starts, i, side="right") - 1]: ClusterTail(
+            (float(xy_s[i, 0]), float(xy_s[i, 1])), float(compare[i]), float(max_gap[i]))
+        for i in np.flatnonzero(last_of_key)
+    }
+    return PreparedScan(groups, reads_per_tag, unplaced, seen, new_tails)

@@ -1,0 +1,42 @@
+"""The planner interface: given what the session knows, where should the antenna go next?"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from rlsar.config import Settings
+from rlsar.sar.localizer import TagEstimate
+
+
+@dataclass(frozen=True)
+class PlannerState:
+    """What a planner may look at before each step (thesis §3.3).
+
+    Attributes:
+        estimates: every target's current estimate and confidence.
+        antenna: current antenna (x, y) [m].
+        distance_m: total distance travelled so far, τ_init included [m].
+        step: planner steps taken so far (0 right after τ_init).
+        settings: the session's settings (track bounds, convergence criteria).
+    """
+
+    estimates: tuple[TagEstimate, ...]
+    antenna: tuple[float, float]
+    distance_m: float
+    step: int
+    settings: Settings
+
+
+class Planner(Protocol):
+    """Chooses the next setpoint; the session scans the straight segment to it."""
+
+    name: str
+
+    def reset(self, settings: Settings, *, rng: np.random.Generator) -> None:
+        """Prepare for a new session (bounds from ``settings.track``)."""
+
+    def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
+        """The next antenna position (x, y) [m], inside the track bounds."""

@@ -1,0 +1,21 @@
+"""Fixed trajectories: the initial rectangle τ_init of thesis footnote 2."""
+
+from __future__ import annotations
+
+from rlsar.config import TrackConfig
+from rlsar.records import Move
+
+
+def tau_init(track: TrackConfig, offset_m: float = 0.5) -> list[Move]:
+    """The initial rectangle τ_init (thesis footnote 2): ``offset_m`` inside every bound.
+
+    On the thesis track this is (0.5, 0.5) → (0.5, 1.5) → (2.5, 1.5) → (2.5, 0.5)
+    → (0.5, 0.5), 6 m at the configured speed with the reader on. A track
+    narrower than twice the offset gets an offset of a quarter of its size.
+    """
+    (x0, x1), (y0, y1) = track.x, track.y
+    ox = min(offset_m, (x1 - x0) / 4)
+    oy = min(offset_m, (y1 - y0) / 4)
+    corners = [(x0 + ox, y0 + oy), (x0 + ox, y1 - oy), (x1 - ox, y1 - oy), (x1 - ox, y0 + oy),
+               (x0 + ox, y0 + oy)]
+    return [Move(x, y, track.speed_mm_min, True) for x, y in corners]

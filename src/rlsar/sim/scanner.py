@@ -1,0 +1,124 @@
+"""The simulated track and reader behind the Scanner interface (thesis §4.2).
+
+:class:`SimScanner` takes the same trajectories as the hardware and returns
+the same :class:`~rlsar.records.ScanLog`, so the localizer cannot tell the
+two apart. Read attempts arrive as a Poisson process at the reader's total
+rate, shared evenly by the scene's tags (anti-collision rounds); each attempt
+succeeds with the readability t_r of eq. 4.1 of its simulated RSSI.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from rlsar.config import SPEED_OF_LIGHT, Settings
+from rlsar.records import Move, Reads, Scene, ScanLog
+from rlsar.sim.motion import plan_motion, sample_feedback, sample_read_times
+from rlsar.sim.radio import FCC_CHANNELS_HZ, RadioModel, readability
+from rlsar.sim.scene import check_scene_in_region, furniture_surfaces, settings_for_scene
+
+SIM_EPOCH_S = 1_767_225_600.0  # [s] 2026-01-01T00:00:00Z, the simulated clock's start
+PAUSE_BETWEEN_SCANS_S = 0.5  # [s] planner and link time between two scans
+
+
+class SimScanner:
+    """A simulated track and reader over a scene.
+
+    Args:
+        scene: the tags (true positions, LoS flags) and furniture.
+        settings: run settings; the scene's track and region take precedence.
+        rng: the only source of randomness; one seed gives one log, bit for bit.
+        start: initial antenna position [m]; defaults to the first corner of τ_init.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        settings: Settings,
+        *,
+        rng: np.random.Generator,
+        start: tuple[float, float] | None = None,
+    ) -> None:
+        self.settings = settings_for_scene(settings, scene)
+        check_scene_in_region(scene, self.settings)
+        self.scene = scene
+        self.rng = rng
+        self.radio = RadioModel(self.settings.sim, furniture_surfaces(scene))
+        self._tags = scene.positions()
+        self._los = np.array([t.los for t in scene.tags], dtype=bool)
+        self._epcs = np.array(scene.epcs, dtype=str)
+        n = len(scene.tags)
+        self._tag_offset = rng.uniform(0.0, 2.0 * math.pi, n)  # tag and cable phase θ
+        sim = self.settings.sim
+        self._channel_offset = rng.uniform(0.0, 2.0 * math.pi, FCC_CHANNELS_HZ.size)
+        self._hop_order = rng.permutation(FCC_CHANNELS_HZ.size)
+        track = self.settings.track
+        if start is None:
+            offset_x = min(0.5, (track.x[1] - track.x[0]) / 4)
+            offset_y = min(0.5, (track.y[1] - track.y[0]) / 4)
+            start = (track.x[0] + offset_x, track.y[0] + offset_y)
+        track.require(*start, "start position")
+        self._position = (float(start[0]), float(start[1]))
+        self._clock = SIM_EPOCH_S
+        self._hopping = sim.hopping
+
+    @property
+    def position(self) -> tuple[float, float]:
+        """Current antenna (x, y) [m]."""
+        return self._position
+
+    def scan(self, trajectory: Sequence[Move]) -> ScanLog:
+        """Fly the trajectory from the current position and return what was recorded.
+
+        Raises:
+            TrackError: a setpoint lies outside the track (nothing moves).
+        """
+        s = self.settings
+        motion = plan_motion(self._position, trajectory, s.track, self._clock)
+        feedback = sample_feedback(motion, s.sim.feedback_hz, s.sim.feedback_jitter_s, self.rng)
+        n_tags = self._tags.shape[0]
+        t = sample_read_times(motion, s.sim.read_rate_hz, self.rng)
+        tag = self.rng.integers(0, n_tags, t.size) if n_tags else np.zeros(0, dtype=np.int64)
+        reads = self._reads(t, tag, motion.position(t))
+        end = motion.xy[-1]
+        self._position = (float(end[0]), float(end[1]))
+        self._clock = motion.end_time + PAUSE_BETWEEN_SCANS_S
+        return ScanLog(feedback, reads)
+
+    def _frequencies(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if not self._hopping:
+            return np.full(t.size, self.settings.radio.frequency_hz), np.zeros(t.size)
+        slot = np.floor((t - SIM_EPOCH_S) / self.settings.sim.dwell_s).astype(np.int64)
+        channel = self._hop_order[slot % FCC_CHANNELS_HZ.size]
+        return FCC_CHANNELS_HZ[channel], self._channel_offset[channel]
+
+    def _reads(self, t: np.ndarray, tag: np.ndarray, xy: np.ndarray) -> Reads:
+        sim = self.settings.sim
+        rng = self.rng
+        n = t.size
+        antenna = np.column_stack([xy, np.full(n, self.settings.track.antenna_z)])
+        tag_xyz = self._tags[tag]
+        diff = antenna - tag_xyz
+        r_true = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+        r = r_true + rng.uniform(-sim.distance_noise_m, sim.distance_noise_m, n)  # n_r, §4.2
+        freq, channel_offset = self._frequencies(t)
+        wavelength = SPEED_OF_LIGHT / freq
+        k = (2.0 * math.pi) / wavelength
+        rssi = self.radio.direct_rssi_dbm(r, diff[:, 2] / r_true, self._los[tag], wavelength)
+        rssi += rng.normal(0.0, sim.rssi_noise_db, n)
+        channel = None
+        if sim.multipath:
+            channel = self.radio.multipath(antenna, tag_xyz, r, k)
+            rssi += 20.0 * np.log10(np.maximum(np.abs(channel), 1e-6))
+        kept = rng.random(n) < readability(rssi)  # t_r, eq. 4.1
+        tag, r, k, freq = tag[kept], r[kept], k[kept], freq[kept]
+        phase = 2.0 * k * r + self._tag_offset[tag] + rng.normal(0.0, sim.phase_noise_rad, r.size)
+        if self._hopping:
+            phase += channel_offset[kept]
+        if channel is not None:
+            phase -= np.angle(channel[kept])
+        phase = np.mod(phase, self.settings.radio.phase_period_rad)
+        return Reads.from_columns(t[kept], self._epcs[tag], np.round(rssi[kept], 1), phase, freq)

@@ -1,0 +1,200 @@
+"""Scenes: the thesis store (§4.3, Table 4.1), a seeded random generator, and their geometry.
+
+Furniture lives in the scene's ``furniture`` list (an extra key of
+``scene.json``): axis-aligned boxes with a ``kind`` (shelf, rack, sofa) and,
+for shelves, the heights of their boards. Line-of-sight tags sit on top
+surfaces, rack bars, sofas and the floor; hidden (NLoS) tags sit in shelf
+compartments under a board.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from rlsar.config import RegionConfig, Settings, TrackConfig
+from rlsar.errors import InputDataError
+from rlsar.records import Scene, SceneTag
+from rlsar.sim.radio import Surface
+
+EPC_PREFIX = "E28068940000"  # 12 hex digits; a running number makes the other 12
+
+
+def epc_for(index: int) -> str:
+    """A 96-bit EPC (24 hex digits) for tag number ``index``."""
+    return f"{EPC_PREFIX}{index:012X}"
+
+
+STORE_FURNITURE: list[dict[str, Any]] = [
+    {"kind": "shelf", "name": "shelf-a", "x": [0.3, 1.3], "y": [1.55, 1.95], "z": [0.0, 1.5],
+     "levels": [0.0, 0.5, 1.0, 1.5]},
+    {"kind": "shelf", "name": "shelf-b", "x": [2.45, 2.85], "y": [0.3, 1.3], "z": [0.0, 1.2],
+     "levels": [0.0, 0.6, 1.2]},
+    {"kind": "rack", "name": "rack", "x": [0.6, 1.8], "y": [0.35, 0.45], "z": [0.0, 1.5]},
+    {"kind": "sofa", "name": "sofa", "x": [1.5, 2.3], "y": [1.0, 1.5], "z": [0.0, 0.85]},
+]
+
+# (x, y, z, los, item) — 11 line-of-sight and 4 hidden tags; 5 clothes, 10 other items.
+_STORE_TAGS = [
+    (0.5, 1.75, 1.5, True, "shoebox"), (1.1, 1.70, 1.5, True, "box"),
+    (2.65, 0.5, 1.2, True, "shoes"), (2.6, 1.1, 1.2, True, "box"),
+    (0.8, 0.4, 1.2, True, "shirt"), (1.3, 0.4, 1.1, True, "jacket"), (1.7, 0.4, 1.3, True, "dress"),
+    (1.7, 1.2, 0.45, True, "sweater"), (2.1, 1.25, 0.5, True, "jeans"),
+    (0.4, 0.9, 0.0, True, "shoes"), (2.0, 0.7, 0.0, True, "shoes"),
+    (0.7, 1.75, 0.5, False, "box"), (1.0, 1.8, 1.0, False, "shoebox"),
+    (2.65, 0.8, 0.0, False, "shoes"), (2.7, 0.5, 0.6, False, "box"),
+]
+
+
+def store_scene() -> Scene:
+    """The thesis store scene: 15 tags on shelves, a rack, a sofa and the floor of 3 × 2 m."""
+    tags = tuple(SceneTag(epc_for(i + 1), x, y, z, los) for i, (x, y, z, los, _) in
+                 enumerate(_STORE_TAGS))
+    items = {epc_for(i + 1): item for i, (*_, item) in enumerate(_STORE_TAGS)}
+    return Scene(
+        tags,
+        track={"x": [0.0, 3.0], "y": [0.0, 2.0], "antenna_z": 2.4},
+        region={"x": [0.0, 3.0], "y": [0.0, 2.0], "z": [0.0, 1.6]},
+        extra={"name": "thesis-store", "furniture": STORE_FURNITURE, "items": items},
+    )
+
+
+def random_scene(
+    n_tags: int,
+    *,
+    rng: np.random.Generator,
+    hidden_share: float = 4 / 15,
+    track_x: float = 3.0,
+    track_y: float = 2.0,
+    height: float = 1.6,
+    antenna_z: float = 2.4,
+) -> Scene:
+    """A seeded random store: two shelves, a rack and a sofa, tags on and in them.
+
+    Args:
+        n_tags: number of tags.
+        rng: the random generator (the only source of randomness).
+        hidden_share: fraction of tags hidden in shelf compartments (NLoS).
+        track_x: track length along x [m] (the region matches the track).
+        track_y: track length along y [m].
+        height: top of the localization region [m].
+        antenna_z: antenna height [m].
+    """
+    if n_tags < 1:
+        raise InputDataError(f"random scene: n_tags must be at least 1, got {n_tags}")
+    if not 0 <= hidden_share <= 1:
+        raise InputDataError(f"random scene: hidden_share must be in [0, 1], got {hidden_share}")
+    furniture = _random_furniture(rng, track_x, track_y, height)
+    shelves = [f for f in furniture if f["kind"] == "shelf"]
+    others = [f for f in furniture if f["kind"] != "shelf"]
+    n_hidden = int(round(hidden_share * n_tags))
+    tags: list[SceneTag] = []
+    for i in range(n_tags):
+        if i < n_hidden:
+            shelf = shelves[rng.integers(len(shelves))]
+            levels = shelf["levels"][:-1]  # below the top board: inside a compartment
+            z = float(levels[rng.integers(len(levels))])
+            box, los = shelf, False
+        else:
+            choice = rng.integers(len(furniture) + 1)
+            if choice == len(furniture):  # on the floor, in the open
+                x, y = rng.uniform(0.1, track_x - 0.1), rng.uniform(0.1, track_y - 0.1)
+                tags.append(SceneTag(epc_for(i + 1), round(x, 3), round(y, 3), 0.0, True))
+                continue
+            box = furniture[choice]
+            z = _top_of(box)
+            los = True
+            if box in others and box["kind"] == "rack":
+                z = float(rng.uniform(0.8, box["z"][1] - 0.05))
+        x = rng.uniform(box["x"][0] + 0.05, box["x"][1] - 0.05)
+        y = rng.uniform(box["y"][0] + 0.02, box["y"][1] - 0.02)
+        tags.append(SceneTag(epc_for(i + 1), round(float(x), 3), round(float(y), 3),
+                             round(z, 3), los))
+    order = rng.permutation(n_tags)  # hidden tags are not always the first EPCs
+    tags = [dataclasses.replace(tags[j], epc=epc_for(k + 1)) for k, j in enumerate(order)]
+    return Scene(
+        tuple(tags),
+        track={"x": [0.0, track_x], "y": [0.0, track_y], "antenna_z": antenna_z},
+        region={"x": [0.0, track_x], "y": [0.0, track_y], "z": [0.0, height]},
+        extra={"name": "random", "furniture": furniture},
+    )
+
+
+def _top_of(box: dict[str, Any]) -> float:
+    if box["kind"] == "sofa":
+        return 0.45
+    return float(box["z"][1])
+
+
+def _random_furniture(rng, track_x, track_y, height):
+    """Four non-overlapping boxes inside the track area."""
+    specs = [("shelf", 1.0, 0.4, min(1.5, height)), ("shelf", 0.4, 1.0, min(1.2, height)),
+             ("rack", 1.2, 0.1, min(1.5, height)), ("sofa", 0.8, 0.5, 0.85)]
+    placed: list[dict[str, Any]] = []
+    for kind, wx, wy, hz in specs:
+        wx, wy = min(wx, 0.45 * track_x), min(wy, 0.45 * track_y)
+        for _ in range(200):
+            x0 = rng.uniform(0.05, track_x - wx - 0.05)
+            y0 = rng.uniform(0.05, track_y - wy - 0.05)
+            box = {"kind": kind, "x": [round(x0, 3), round(x0 + wx, 3)],
+                   "y": [round(y0, 3), round(y0 + wy, 3)], "z": [0.0, round(hz, 3)]}
+            if all(not _overlap(box, other, 0.15) for other in placed):
+                break
+        if kind == "shelf":
+            n_levels = 3 if hz >= 1.0 else 2
+            box["levels"] = [round(hz * k / n_levels, 3) for k in range(n_levels + 1)]
+        box["name"] = f"{kind}-{len(placed) + 1}"
+        placed.append(box)
+    return placed
+
+
+def _overlap(a, b, margin):
+    return not (a["x"][1] + margin <= b["x"][0] or b["x"][1] + margin <= a["x"][0]
+                or a["y"][1] + margin <= b["y"][0] or b["y"][1] + margin <= a["y"][0])
+
+
+def furniture_surfaces(scene: Scene) -> tuple[Surface, ...]:
+    """Vertical sides of shelves and sofas, as reflectors for the multipath model."""
+    out: list[Surface] = []
+    for box in scene.extra.get("furniture", []):
+        if box.get("kind") not in ("shelf", "sofa"):
+            continue
+        (x0, x1), (y0, y1), (z0, z1) = box["x"], box["y"], box["z"]
+        out += [Surface(0, x0, (y0, y1), (z0, z1)), Surface(0, x1, (y0, y1), (z0, z1)),
+                Surface(1, y0, (x0, x1), (z0, z1)), Surface(1, y1, (x0, x1), (z0, z1))]
+    return tuple(out)
+
+
+def settings_for_scene(settings: Settings, scene: Scene) -> Settings:
+    """Settings whose track and region are the scene's where the scene gives them."""
+    track = settings.track
+    if scene.track:
+        track = TrackConfig(
+            x=tuple(scene.track.get("x", track.x)),  # type: ignore[arg-type]
+            y=tuple(scene.track.get("y", track.y)),  # type: ignore[arg-type]
+            antenna_z=float(scene.track.get("antenna_z", track.antenna_z)),
+            speed_mm_min=track.speed_mm_min,
+        )
+    region = settings.region
+    if scene.region:
+        region = RegionConfig(*(tuple(scene.region.get(k, getattr(region, k)))  # type: ignore[arg-type]
+                                for k in ("x", "y", "z")))
+    out = dataclasses.replace(settings, track=track, region=region)
+    out.check()
+    return out
+
+
+def check_scene_in_region(scene: Scene, settings: Settings, source: str = "scene") -> None:
+    """Refuse a scene with a tag outside the localization region or above the antenna."""
+    r = settings.region
+    for i, t in enumerate(scene.tags):
+        inside = (r.x[0] <= t.x <= r.x[1] and r.y[0] <= t.y <= r.y[1] and r.z[0] <= t.z <= r.z[1])
+        if not inside:
+            raise InputDataError(
+                f"{source}: tag {i + 1} ({t.epc}) at ({t.x}, {t.y}, {t.z}) is outside the region "
+                f"x {list(r.x)}, y {list(r.y)}, z {list(r.z)}"
+            )
+        if t.z >= settings.track.antenna_z:
+            raise InputDataError(f"{source}: tag {i + 1} ({t.epc}) is not below the antenna plane")
