@@ -66,6 +66,40 @@ def _one_line(text: str) -> str:
     return " ".join(text.split())
 
 
+def _echo_progress(event) -> None:  # noqa: ANN001 - a StepEvent
+    from rlsar.experiments.episode import progress_line
+
+    click.echo(progress_line(event.step, event.distance_m, event.estimates), err=True)
+
+
+@cli.command()
+@click.option("--scene", "scene_path", required=True,
+              help="scene.json, or a built-in scene name (store)")
+@click.option("--planner", default="spiral", show_default=True, help="planner name")
+@click.option("--seed", default=0, show_default=True, type=int, help="random seed")
+@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0),
+              help="planner steps after tau_init")
+@click.option("--record", type=click.Path(path_type=Path),
+              help="folder for measurements, feedback, trajectory and scene files")
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, thesis)")
+@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@click.option("--quiet", is_flag=True, help="no progress lines")
+def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: Path | None,
+             config_path: str, json_out: str, quiet: bool) -> None:
+    """One closed-loop localization episode in the simulator (thesis §4.2)."""
+    from rlsar.experiments.episode import load_scene, run_episode
+    from rlsar.planning.registry import make_planner
+
+    settings = load_settings(config_path)
+    scene = load_scene(scene_path)
+    make_planner(planner)  # an unknown name fails before anything runs
+    listeners = [] if quiet else [_echo_progress]
+    episode = run_episode(scene, settings, planner, seed, max_steps=max_steps,
+                          listeners=listeners, record=record)
+    write_json(episode.to_json(), json_out)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI, turning expected errors into one line and status 2."""
     try:

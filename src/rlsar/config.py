@@ -174,7 +174,7 @@ class SimConfig:
     polarization_loss_db: float = 3.0  # [dB] each way: circular reader, linear tag
     cable_loss_db: float = 1.0  # [dB] each way
     backscatter_loss_db: float = 20.0  # [dB] modulation loss and tag efficiency (calibrated)
-    nlos_loss_db: float = 10.0  # [dB] each way through a shelf compartment
+    nlos_loss_db: float = 5.0  # [dB] each way through a shelf compartment (cardboard, wood, cloth)
     rssi_noise_db: float = 1.0  # [dB] standard deviation of the reported RSSI
     distance_noise_m: float = 0.015  # [m] n_r: uniform ±n_r on the distance (thesis §4.2)
     phase_noise_rad: float = 0.087  # [rad] reader phase noise, Gaussian σ (about 5°)
@@ -231,16 +231,25 @@ class Settings:
         return updated
 
 
+NAMED_CONFIGS = ("thesis", "calibrated")  # built-in settings, by name instead of a path
+
+
 def load_settings(path: str | Path | None = None) -> Settings:
-    """Read a TOML configuration file; ``None`` gives the thesis defaults.
+    """Read a TOML configuration file; ``None`` or ``"thesis"`` gives the thesis defaults.
+
+    ``"calibrated"`` is the packaged simulator calibration (``data/calibrated.toml``,
+    docs/calibration.md): the thesis defaults with a DoP bound the simulated
+    read rate can reach.
 
     Raises:
         ConfigError: the file is unreadable, or a key is unknown, mistyped or out of range.
     """
-    if path is None:
+    if path is None or str(path) == "thesis":
         settings = Settings()
         settings.check()
         return settings
+    if str(path) == "calibrated":
+        path = Path(__file__).parent / "data" / "calibrated.toml"
     path = Path(path)
     try:
         with path.open("rb") as fh:

@@ -81,3 +81,14 @@ def test_a_later_scan_continues_the_open_cluster_and_unwraps_onward():
     far = Reads.from_columns([30.0], ["A"], [-50.0], [0.1], [915e6])
     fb_far = Feedback.from_columns([29.0, 31.0], [1.0, 1.0], [1.0, 1.0])
     assert not prepare(far, fb_far, Settings(), tails=first.tails).groups["A"].continues[0]
+
+
+def test_unwrap_does_not_slip_under_the_thesis_noise():
+    rng = np.random.default_rng(0)
+    n = 20000
+    k = 4 * math.pi / 0.3276
+    r = 2.0 + 0.0017 * np.arange(n) * 0.1  # slow range change, as a passing antenna
+    noisy = k * (r + rng.uniform(-0.015, 0.015, n)) + rng.normal(0, 0.087, n)
+    out = unwrap_segments(np.mod(noisy, math.pi), np.array([0]), math.pi)
+    residual = (out - out[0]) - (noisy - noisy[0])
+    assert np.all(np.abs(residual) < 1e-9)  # no read is off by a multiple of pi

@@ -20,6 +20,7 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from rlsar.config import SPEED_OF_LIGHT, Settings
@@ -160,24 +161,49 @@ def synchronise(t: np.ndarray, feedback: Feedback) -> tuple[np.ndarray, np.ndarr
     return np.column_stack([np.interp(tp, ft, fx), np.interp(tp, ft, fy)]), placed
 
 
-def unwrap_segments(phase_rad: np.ndarray, starts: np.ndarray, period_rad: float) -> np.ndarray:
-    """Unwrap phase within each segment (thesis eq. 3.7 for P = π, the usual 2π unwrap for 2π).
+UNWRAP_REFERENCE_READS = 4  # reads averaged into the predecessor of eq. 3.7
 
-    A step of at least P/2 between consecutive reads is taken as a wrap and
-    undone by adding or subtracting multiples of P; segments restart at the
-    indices in ``starts`` (which must include 0 when ``phase_rad`` is non-empty).
+
+def unwrap_segments(phase_rad: np.ndarray, starts: np.ndarray, period_rad: float) -> np.ndarray:
+    """Unwrap phase within each segment (thesis eq. 3.7 for P = π, the usual unwrap for 2π).
+
+    A read whose phase differs from its predecessor by at least P/2 is taken
+    as wrapped and moved by multiples of P. The predecessor is the mean of the
+    last few unwrapped phases (``UNWRAP_REFERENCE_READS``) rather than the single
+    previous read: with the thesis' distance noise (±0.015 m, ±0.58 rad at
+    915 MHz) two consecutive reads differ by up to 1.15 rad before reader
+    noise, close enough to π/2 that a single-read predecessor slips about once
+    in a few thousand reads, flipping the sign of the rest of the cluster.
+    Segments restart at the indices in ``starts`` (which must include 0 when
+    ``phase_rad`` is non-empty).
     """
-    n = phase_rad.shape[0]
-    if n == 0:
+    if phase_rad.shape[0] == 0:
         return phase_rad.copy()
-    step = np.zeros(n)
-    step[1:] = np.diff(phase_rad)
-    jumps = np.sign(step) * np.floor(np.abs(step) / period_rad + 0.5)
-    jumps[starts] = 0.0
-    correction = np.cumsum(jumps)
-    segment = np.cumsum(np.isin(np.arange(n), starts)) - 1
-    correction -= correction[starts][segment]
-    return phase_rad - period_rad * correction
+    is_start = np.zeros(phase_rad.shape[0], dtype=np.bool_)
+    is_start[starts] = True
+    return _unwrap(np.ascontiguousarray(phase_rad, dtype=np.float64), is_start, period_rad,
+                   UNWRAP_REFERENCE_READS)
+
+
+@numba.njit(cache=True)
+def _unwrap(phase, is_start, period, k_ref):  # pragma: no cover - jitted
+    out = np.empty_like(phase)
+    ring = np.zeros(k_ref)
+    count = 0
+    for i in range(phase.shape[0]):
+        if is_start[i]:
+            out[i] = phase[i]
+            count = 0
+        else:
+            m = min(count, k_ref)
+            ref = 0.0
+            for j in range(m):
+                ref += ring[j]
+            ref /= m
+            out[i] = phase[i] + period * np.floor((ref - phase[i]) / period + 0.5)
+        ring[count % k_ref] = out[i]
+        count += 1
+    return out
 
 
 def gap_cluster_starts(

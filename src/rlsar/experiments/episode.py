@@ -1,0 +1,116 @@
+"""One simulated closed-loop episode, as `rlsar simulate` runs it, and its JSON result."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rlsar.config import Settings
+from rlsar.errors import InputDataError
+from rlsar.planning.registry import make_planner
+from rlsar.records import Scene, read_scene, write_scan_dir
+from rlsar.sar.localizer import TagEstimate
+from rlsar.session import Listener, Session, SessionResult
+from rlsar.sim.scanner import SimScanner
+from rlsar.sim.scene import settings_for_scene, store_scene
+
+BUILTIN_SCENES = {"store": store_scene}
+
+
+def load_scene(name_or_path: str | Path) -> Scene:
+    """A scene file, or a built-in scene by name (``store``: the thesis store)."""
+    factory = BUILTIN_SCENES.get(str(name_or_path))
+    if factory is not None:
+        return factory()
+    path = Path(name_or_path)
+    if not path.exists():
+        raise InputDataError(
+            f"{path}: scene file not found (built-in scenes: {', '.join(BUILTIN_SCENES)})")
+    return read_scene(path)
+
+
+@dataclass
+class Episode:
+    """A finished simulated session with the truth it can be scored against."""
+
+    planner: str
+    seed: int
+    scene: Scene
+    settings: Settings
+    result: SessionResult
+
+    def errors(self) -> np.ndarray:
+        """Estimate minus truth per target, shape (n, 3) [m]; NaN rows where never located."""
+        truth = {t.epc: (t.x, t.y, t.z) for t in self.scene.tags}
+        rows = []
+        for e in self.result.estimates:
+            pos = e.position
+            rows.append([np.nan] * 3 if pos is None else np.subtract(pos, truth[e.epc]))
+        return np.array(rows, dtype=np.float64).reshape(-1, 3)
+
+    def to_json(self) -> dict[str, Any]:
+        """The SPEC.md result of ``rlsar simulate``."""
+        truth = {t.epc: t for t in self.scene.tags}
+        tags = []
+        for e, err in zip(self.result.estimates, self.errors(), strict=True):
+            t = truth[e.epc]
+            entry = e.to_json()
+            entry["truth"] = {"x": t.x, "y": t.y, "z": t.z}
+            entry["error_m"] = None if np.isnan(err).any() else round(float(np.linalg.norm(err)), 6)
+            entry["los"] = t.los
+            tags.append(_order(entry))
+        return {
+            "planner": self.planner,
+            "seed": self.seed,
+            "steps": self.result.steps,
+            "total_distance_m": round(self.result.distance_m, 6),
+            "all_converged": self.result.all_converged,
+            "tags": tags,
+        }
+
+
+_KEY_ORDER = ("epc", "x", "y", "z", "truth", "error_m", "converged", "cx", "cy", "cz", "dop",
+              "reads", "los")
+
+
+def _order(entry: dict[str, Any]) -> dict[str, Any]:
+    return {k: entry[k] for k in _KEY_ORDER if k in entry}
+
+
+def run_episode(
+    scene: Scene,
+    settings: Settings,
+    planner_name: str,
+    seed: int,
+    *,
+    max_steps: int = 20,
+    listeners: Sequence[Listener] = (),
+    keep_events: bool = True,
+    record: str | Path | None = None,
+) -> Episode:
+    """Simulate one session: τ_init, then planner steps (SPEC.md ``rlsar simulate``).
+
+    The seed fixes everything random (the reader, the planner); one seed gives
+    the same episode, bit for bit.
+    """
+    settings = settings_for_scene(settings, scene)
+    planner = make_planner(planner_name)
+    scanner_seed, planner_seed = np.random.SeedSequence(seed).spawn(2)
+    scanner = SimScanner(scene, settings, rng=np.random.default_rng(scanner_seed))
+    session = Session(scanner, settings, targets=scene.epcs, max_steps=max_steps,
+                      listeners=listeners, keep_events=keep_events or record is not None)
+    result = session.run(planner, rng=np.random.default_rng(planner_seed))
+    if record is not None:
+        write_scan_dir(record, result.log(), result.trajectory(), scene)
+    return Episode(planner_name, seed, scene, settings, result)
+
+
+def progress_line(step: int, distance_m: float, estimates: Sequence[TagEstimate]) -> str:
+    """One line of live progress: step, distance, tags converged."""
+    done = sum(e.converged for e in estimates)
+    label = "tau_init" if step == 0 else f"step {step:2d}"
+    return f"{label}  distance {distance_m:6.2f} m  converged {done}/{len(estimates)}"
