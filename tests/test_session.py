@@ -1,0 +1,119 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from rlsar.cli import main
+from rlsar.config import Settings, TrackConfig
+from rlsar.experiments.episode import run_episode
+from rlsar.planning.baselines import spiral_corners
+from rlsar.records import Scene, SceneTag, read_feedback, read_trajectory, write_scene
+from rlsar.session import Session
+from rlsar.sim.scanner import SimScanner
+
+TINY = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2)))
+
+
+def test_session_ends_when_every_tag_converges():
+    settings = Settings().replace("convergence", dop=0.2)
+    ep = run_episode(TINY, settings, "random", seed=1, max_steps=20)
+    assert ep.result.all_converged and ep.result.steps < 20
+    assert np.nanmax(np.linalg.norm(ep.errors(), axis=1)) < 0.3
+
+
+def test_session_stops_at_the_step_limit_otherwise():
+    settings = Settings()  # the thesis' DoP bound is out of reach of the simulated read rate
+    ep = run_episode(TINY, settings, "random", seed=1, max_steps=3)
+    assert ep.result.steps == 3 and not ep.result.all_converged
+    assert all(e.position is not None for e in ep.result.estimates)  # last estimates stand
+
+
+def test_total_distance_is_the_geometric_length_flown():
+    ep = run_episode(TINY, Settings(), "random", seed=2, max_steps=4)
+    pts = [ep.result.events[0].path[0]] + [p for e in ep.result.events for p in e.path[1:]]
+    length = float(np.hypot(*np.diff(np.asarray(pts), axis=0).T).sum())
+    assert ep.result.distance_m == pytest.approx(length, rel=1e-12)
+    assert ep.result.events[0].distance_m == pytest.approx(6.0)  # tau_init
+
+
+def test_spiral_visits_the_border_first_and_shrinks_by_10_cm_per_loop():
+    corners = spiral_corners(TrackConfig())
+    assert corners[:4] == [(0.0, 0.0), (0.0, 2.0), (3.0, 2.0), (3.0, 0.0)]
+    assert corners[4:8] == [(0.1, 0.1), (0.1, 1.9), (2.9, 1.9), (2.9, 0.1)]
+    inward = corners[: len(corners) // 2 + 1]
+    xs = [c[0] for c in inward[::4]]
+    np.testing.assert_allclose(np.diff(xs), 0.1, atol=1e-9)
+    assert corners[-1] == (0.0, 0.0)  # and back out to the border
+
+
+def test_same_seed_same_json():
+    a = run_episode(TINY, Settings(), "random", seed=5, max_steps=3).to_json()
+    b = run_episode(TINY, Settings(), "random", seed=5, max_steps=3).to_json()
+    c = run_episode(TINY, Settings(), "random", seed=6, max_steps=3).to_json()
+    assert json.dumps(a) == json.dumps(b) and json.dumps(a) != json.dumps(c)
+
+
+def test_events_reach_listeners_once_per_scan():
+    seen = []
+    scanner = SimScanner(TINY, Settings(), rng=np.random.default_rng(0))
+    session = Session(scanner, Settings(), targets=["A1", "B2"], max_steps=2,
+                      listeners=[seen.append])
+    from rlsar.planning.baselines import SpiralPlanner
+
+    session.run(SpiralPlanner(), rng=np.random.default_rng(0))
+    assert [e.step for e in seen] == [0, 1, 2]
+    assert seen[1].path[-1] == (0.0, 0.0)
+
+
+def test_simulate_json_follows_spec_and_records_tau_init_alone(tmp_path):
+    write_scene(TINY, tmp_path / "s.json")
+    out = tmp_path / "o.json"
+    rc = main(["simulate", "--scene", str(tmp_path / "s.json"), "--planner", "random",
+               "--seed", "3", "--max-steps", "0", "--record", str(tmp_path / "rec"),
+               "--json", str(out), "--quiet"])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert list(data)[:6] == ["planner", "seed", "steps", "total_distance_m", "all_converged",
+                              "tags"]
+    assert data["steps"] == 0 and data["total_distance_m"] == pytest.approx(6.0)
+    tag = data["tags"][0]
+    for key in ("epc", "x", "y", "z", "truth", "error_m", "converged"):
+        assert key in tag
+    assert set(tag["truth"]) == {"x", "y", "z"}
+    assert len(read_trajectory(tmp_path / "rec" / "trajectory.json")) == 5
+    fb = read_feedback(tmp_path / "rec" / "feedback.csv")
+    assert fb.t[-1] - fb.t[0] == pytest.approx(360.0, abs=0.01)
+    # the recording localizes again offline, to the same estimates
+    again = tmp_path / "again.json"
+    assert main(["localize", "-m", str(tmp_path / "rec" / "measurements.csv"),
+                 "-f", str(tmp_path / "rec" / "feedback.csv"), "--config", "calibrated",
+                 "--targets", "A1,B2", "--json", str(again)]) == 0
+    loc = {t["epc"]: t for t in json.loads(again.read_text())["tags"]}
+    for t in data["tags"]:
+        assert (loc[t["epc"]]["x"], loc[t["epc"]]["y"]) == (t["x"], t["y"])
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--planner", "nope"], "unknown planner 'nope'"),
+        (["--scene", "missing.json"], "scene file not found"),
+        (["--scene", "OUTSIDE"], "is outside the region"),
+    ],
+)
+def test_simulate_bad_input_exits_2(tmp_path, args, needle):
+    write_scene(TINY, tmp_path / "s.json")
+    write_scene(Scene((SceneTag("Z", 3.5, 1.0, 0.5),)), tmp_path / "out.json")
+    scene = str(tmp_path / "s.json")
+    if args[0] == "--scene":
+        scene = str(tmp_path / ("out.json" if args[1] == "OUTSIDE" else args[1]))
+        args = []
+    proc = subprocess.run([sys.executable, "-m", "rlsar.cli", "simulate", "--scene", scene,
+                           *args, "--json", str(tmp_path / "r.json")],
+                          capture_output=True, text=True, check=False)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0]
+    assert not (tmp_path / "r.json").exists()
