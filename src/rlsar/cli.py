@@ -100,6 +100,45 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
     write_json(episode.to_json(), json_out)
 
 
+@cli.command()
+@click.option("--scene", "scene_path", default="store", show_default=True,
+              help="scene.json, or a built-in scene name (store)")
+@click.option("--planners", default="random,spiral", show_default=True,
+              help="comma-separated planner names")
+@click.option("--rounds", default=30, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=0, show_default=True, type=int, help="seed of the first round")
+@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0))
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, thesis)")
+@click.option("--workers", type=click.IntRange(min=1), help="processes (default: every core)")
+@click.option("--out", required=True, type=click.Path(path_type=Path),
+              help="folder for results.json, report.md and the figures")
+def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: int,
+             config_path: str, workers: int | None, out: Path) -> None:
+    """Evaluate planners over many simulated rounds (thesis chapters 5 and 6)."""
+    from rlsar.experiments.episode import load_scene
+    from rlsar.experiments.evaluate import evaluate as run_evaluation
+    from rlsar.experiments.report import table
+    from rlsar.planning.registry import make_planner
+
+    settings = load_settings(config_path)
+    scene = load_scene(scene_path)
+    names = [p.strip() for p in planners.split(",") if p.strip()]
+    if not names:
+        raise click.BadParameter("give at least one planner", param_hint="--planners")
+    for name in names:
+        make_planner(name)
+    with click.progressbar(length=1, label="rounds", file=sys.stderr) as bar:
+        def progress(done: int, total: int) -> None:
+            bar.length = total
+            bar.update(done - bar.pos)
+
+        data = run_evaluation(scene, settings, names, rounds, seed, out, max_steps=max_steps,
+                              workers=workers, progress=progress)
+    click.echo(table(data))
+    click.echo(f"wrote {out}/results.json, report.md and figures", err=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI, turning expected errors into one line and status 2."""
     try:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -91,6 +91,7 @@ def run_episode(
     listeners: Sequence[Listener] = (),
     keep_events: bool = True,
     record: str | Path | None = None,
+    session_hook: Callable[[Session], None] | None = None,
 ) -> Episode:
     """Simulate one session: τ_init, then planner steps (SPEC.md ``rlsar simulate``).
 
@@ -103,6 +104,8 @@ def run_episode(
     scanner = SimScanner(scene, settings, rng=np.random.default_rng(scanner_seed))
     session = Session(scanner, settings, targets=scene.epcs, max_steps=max_steps,
                       listeners=listeners, keep_events=keep_events or record is not None)
+    if session_hook is not None:
+        session_hook(session)
     result = session.run(planner, rng=np.random.default_rng(planner_seed))
     if record is not None:
         write_scan_dir(record, result.log(), result.trajectory(), scene)

@@ -1,0 +1,133 @@
+"""The thesis evaluation (§4.3, chapters 5 and 6) in simulation: rounds, tables, figures.
+
+Each round is one simulated episode of one planner with its own seed. Rounds
+run in parallel worker processes; each returns plain numbers (final errors,
+distance, per-step traces), so the results can be written as JSON and
+plotted without the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rlsar.config import Settings
+from rlsar.records import Scene, write_json
+from rlsar.session import StepEvent
+
+NO_FILTER = "random-nofilter"  # random planner without the maximum-gap filter (thesis §5.2)
+
+
+@dataclass(frozen=True)
+class RoundSpec:
+    """One episode to run: planner, round number and seed."""
+
+    planner: str
+    index: int
+    seed: int
+
+
+def round_specs(planners: Sequence[str], rounds: int, seed: int) -> list[RoundSpec]:
+    """Rounds of every planner; round i of every planner shares seed + i (same reader draws)."""
+    specs = [RoundSpec(p, i, seed + i) for p in planners for i in range(rounds)]
+    if "random" in planners:
+        specs += [RoundSpec(NO_FILTER, i, seed + i) for i in range(rounds)]
+    return specs
+
+
+def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int) -> dict[str, Any]:
+    """Run one round and reduce it to numbers (see :func:`evaluate`)."""
+    from rlsar.experiments.episode import run_episode
+
+    truth = {t.epc: np.array([t.x, t.y, t.z]) for t in scene.tags}
+    planner = spec.planner
+    if planner == NO_FILTER:
+        planner = "random"
+        settings = settings.replace("sar", max_gap_wavelengths=math.inf)
+    curve: list[list[float]] = []
+    metrics: list[list[float]] = []
+    session_localizer: list[Any] = []  # filled by the hook before the first scan
+
+    def on_event(event: StepEvent) -> None:
+        errs = [np.linalg.norm(np.subtract(e.position, truth[e.epc]))
+                for e in event.estimates if e.position is not None]
+        if errs:
+            curve.append([event.distance_m, float(np.mean(errs))])
+        if planner == "random":
+            for e in session_localizer[0].estimates():
+                if e.position is None:
+                    continue
+                ant = session_localizer[0].antenna_positions(e.epc)
+                err = np.subtract(e.position, truth[e.epc])
+                metrics.append([e.dop, e.interval[0], float(np.ptp(ant[:, 0])),
+                                abs(err[0]), float(np.linalg.norm(err))])
+
+    ep = run_episode(scene, settings, planner, spec.seed, max_steps=max_steps,
+                     listeners=[on_event], keep_events=False,
+                     session_hook=lambda session: session_localizer.append(session.localizer))
+    errors = ep.errors()
+    return {
+        "planner": spec.planner,
+        "round": spec.index,
+        "seed": spec.seed,
+        "steps": ep.result.steps,
+        "total_distance_m": ep.result.distance_m,
+        "all_converged": ep.result.all_converged,
+        "converged": int(sum(e.converged for e in ep.result.estimates)),
+        "errors": errors.tolist(),
+        "los": [t.los for t in scene.tags],
+        "curve": curve,
+        "metrics": metrics,
+    }
+
+
+def _run_round_args(args: tuple[RoundSpec, Scene, Settings, int]) -> dict[str, Any]:
+    return run_round(*args)
+
+
+def evaluate(
+    scene: Scene,
+    settings: Settings,
+    planners: Sequence[str],
+    rounds: int,
+    seed: int,
+    out: str | Path,
+    *,
+    max_steps: int = 20,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Run every round, write ``results.json``, ``report.md`` and the figures into ``out``."""
+    from rlsar.experiments import figures, report
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    specs = round_specs(planners, rounds, seed)
+    workers = workers or os.cpu_count() or 1
+    results: list[dict[str, Any]] = []
+    if workers == 1:
+        for i, spec in enumerate(specs):
+            results.append(run_round(spec, scene, settings, max_steps))
+            if progress:
+                progress(i + 1, len(specs))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_run_round_args, (s, scene, settings, max_steps)) for s in specs]
+            for i, future in enumerate(as_completed(futures)):
+                results.append(future.result())
+                if progress:
+                    progress(i + 1, len(specs))
+    results.sort(key=lambda r: (r["planner"], r["round"]))
+    data = {"planners": list(planners), "rounds": rounds, "seed": seed, "max_steps": max_steps,
+            "scene": scene.extra.get("name", "scene"), "results": results}
+    write_json(data, out / "results.json")
+    written = figures.write_all(data, out)
+    report.write_report(data, out / "report.md", written)
+    return data

@@ -1,0 +1,25 @@
+import json
+
+from rlsar.cli import main
+from rlsar.records import Scene, SceneTag, write_scene
+
+EXPECTED = ["fig5-1_error_vs_confidence.png", "fig5-2_interval_filter_cdf.png",
+            "fig6-1_axis_error_cdf.png", "fig6-2_3d_error_cdf.png", "fig6-3_error_vs_distance.png",
+            "fig6-4_error_per_planner.png", "fig6-5_distance_per_planner.png"]
+
+
+def test_evaluate_two_rounds_writes_every_file(tmp_path):
+    scene = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2, los=False)))
+    write_scene(scene, tmp_path / "s.json")
+    out = tmp_path / "ev"
+    rc = main(["evaluate", "--scene", str(tmp_path / "s.json"), "--planners", "random,spiral",
+               "--rounds", "2", "--max-steps", "2", "--workers", "2", "--out", str(out)])
+    assert rc == 0
+    data = json.loads((out / "results.json").read_text())
+    assert {(r["planner"], r["round"]) for r in data["results"]} == {
+        (p, i) for p in ("random", "spiral", "random-nofilter") for i in (0, 1)}
+    for name in EXPECTED:
+        png = (out / name).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000, name
+    report = (out / "report.md").read_text()
+    assert "| random | 2 |" in report and "| spiral | 2 |" in report and "57.26" in report
