@@ -7,10 +7,13 @@ from collections.abc import Callable
 from rlsar.errors import ConfigError
 from rlsar.planning.base import Planner
 from rlsar.planning.baselines import RandomPlanner, SpiralPlanner
+from rlsar.planning.greedy import GreedyPlanner
 
 _FACTORIES: dict[str, Callable[[], Planner]] = {
     "random": RandomPlanner,
     "spiral": SpiralPlanner,
+    "greedy": GreedyPlanner,
+    "info": GreedyPlanner,
 }
 
 
