@@ -9,8 +9,6 @@ PIP := $(PY) -m pip
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
-	# torch first and pinned: it is the CPU build on this disk; stable-baselines3 would pull a CUDA one
-	$(PIP) install -q "torch==2.13.0"
 	$(PIP) install -q -e ".[test]"
 	touch $@
 
@@ -25,6 +23,8 @@ lint: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_hologram.py
+	$(PY) benchmarks/bench_localize.py
+	$(PY) benchmarks/bench_simulator.py
 
 clean:
 	rm -rf $(VENV) out

@@ -139,6 +139,46 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
     click.echo(f"wrote {out}/results.json, report.md and figures", err=True)
 
 
+@cli.command()
+@click.option("--out", default="out/demo", show_default=True, type=click.Path(path_type=Path),
+              help="folder for the results")
+@click.option("--planner", default="greedy", show_default=True, help="planner name")
+@click.option("--seed", default=1, show_default=True, type=int)
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, thesis)")
+def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
+    """Simulated end-to-end localization of the thesis store, with results in a folder."""
+    import numpy as np
+
+    from rlsar.experiments.episode import load_scene, run_episode
+    from rlsar.mapview import draw_map
+
+    settings = load_settings(config_path)
+    scene = load_scene("store")
+    click.echo(f"rlsar demo: thesis store scene, {len(scene.tags)} tags, planner {planner}, "
+               f"seed {seed}", err=True)
+    episode = run_episode(scene, settings, planner, seed, listeners=[_echo_progress],
+                          record=out / "recording")
+    result = episode.to_json()
+    write_json(result, out / "result.json")
+    flown = np.array([p for i, e in enumerate(episode.result.events)
+                      for p in (e.path if i == 0 else e.path[1:])])
+    draw_map(out / "map.png", episode.settings, episode.result.estimates, flown, scene,
+             title=f"thesis store, planner {planner}: {result['total_distance_m']:.1f} m")
+    click.echo("")
+    click.echo(f"{'EPC':<26}{'LoS':>5}{'x':>7}{'y':>7}{'z':>7}{'error':>8}  converged")
+    for t in result["tags"]:
+        err = "-" if t["error_m"] is None else f"{t['error_m']:.3f}"
+        pos = [("-" if t[k] is None else f"{t[k]:.2f}") for k in "xyz"]
+        click.echo(f"{t['epc']:<26}{'yes' if t['los'] else 'no':>5}{pos[0]:>7}{pos[1]:>7}"
+                   f"{pos[2]:>7}{err:>8}  {'yes' if t['converged'] else 'no'}")
+    errs = [t["error_m"] for t in result["tags"] if t["error_m"] is not None]
+    click.echo(f"\ndistance {result['total_distance_m']:.2f} m in {result['steps']} steps after "
+               f"tau_init; {sum(t['converged'] for t in result['tags'])}/{len(result['tags'])} "
+               f"converged; mean 3D error {sum(errs) / max(1, len(errs)):.3f} m")
+    click.echo(f"wrote {out}/result.json, {out}/map.png and {out}/recording/")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI, turning expected errors into one line and status 2."""
     try:

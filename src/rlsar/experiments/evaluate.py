@@ -9,6 +9,7 @@ plotted without the simulator.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -118,7 +119,9 @@ def evaluate(
             if progress:
                 progress(i + 1, len(specs))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # spawn, not fork: the parent's numba thread pool does not survive a fork
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             futures = [pool.submit(_run_round_args, (s, scene, settings, max_steps)) for s in specs]
             for i, future in enumerate(as_completed(futures)):
                 results.append(future.result())

@@ -30,6 +30,9 @@ from rlsar.sar.hologram import KERNELS, VoxelGrid
 from rlsar.sar.preprocess import ClusterTail, CoherentGroups, GroupKey, prepare
 
 
+BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
+
+
 @dataclass(frozen=True)
 class TagEstimate:
     """A tag's current estimate and its confidence (thesis eq. 3.10–3.13).
@@ -142,7 +145,17 @@ class Localizer:
         return self.estimates()
 
     def _add_groups(self, state: _TagState, groups: CoherentGroups) -> None:
-        """Fold new groups into their clusters and the global hologram (eq. 3.9)."""
+        """Fold new groups into their clusters and the global hologram (eq. 3.9).
+
+        Groups go through the kernel in batches whose complex sums stay under
+        ``BATCH_BYTES``, so a fine grid does not need (groups × voxels) memory at once.
+        """
+        per_group = 16 * self.grid.size
+        batch = max(1, BATCH_BYTES // per_group)
+        for g0 in range(0, groups.n_groups, batch):
+            self._add_batch(state, groups.subset(g0, min(groups.n_groups, g0 + batch)))
+
+    def _add_batch(self, state: _TagState, groups: CoherentGroups) -> None:
         sums = self._kernel(self.points, groups)
         minimum = self.settings.sar.min_cluster_reads
         refine = self.settings.sar.refine

@@ -83,12 +83,16 @@ class CoherentGroups:
         """Reads in each group, shape (G,)."""
         return np.diff(self.offsets)
 
+    def subset(self, g0: int, g1: int) -> CoherentGroups:
+        """Groups g0 … g1 − 1 alone."""
+        a, b = int(self.offsets[g0]), int(self.offsets[g1])
+        return CoherentGroups(self.positions[a:b], self.phase_rad[a:b], self.wavenumber[a:b],
+                              self.offsets[g0:g1 + 1] - a, self.keys[g0:g1],
+                              self.continues[g0:g1])
+
     def group(self, g: int) -> CoherentGroups:
         """Group g alone."""
-        a, b = int(self.offsets[g]), int(self.offsets[g + 1])
-        return CoherentGroups(self.positions[a:b], self.phase_rad[a:b], self.wavenumber[a:b],
-                              np.array([0, b - a], dtype=np.int64), (self.keys[g],),
-                              self.continues[g:g + 1])
+        return self.subset(g, g + 1)
 
     def merged(self) -> CoherentGroups:
         """All rows as one group."""
