@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.records import Move, ScanLog, write_feedback, write_reads
 from rlsar.planning.paths import tau_init
+from rlsar.records import Move, ScanLog, write_feedback, write_reads
 from rlsar.sar.localizer import Localizer
 from rlsar.sim.scanner import SimScanner
 from rlsar.sim.scene import random_scene, store_scene

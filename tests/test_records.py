@@ -5,8 +5,17 @@ import pytest
 
 from rlsar.errors import InputDataError
 from rlsar.records import (
-    Move, Reads, read_feedback, read_reads, read_scene, read_trajectory, write_feedback,
-    write_reads, write_scene, write_trajectory, scene_from_dict,
+    Move,
+    Reads,
+    read_feedback,
+    read_reads,
+    read_scene,
+    read_trajectory,
+    scene_from_dict,
+    write_feedback,
+    write_reads,
+    write_scene,
+    write_trajectory,
 )
 from tests.synthetic import path_log
 

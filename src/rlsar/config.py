@@ -35,6 +35,7 @@ class TrackConfig:
     speed_mm_min: float = 1000.0  # [mm/min] scan speed (thesis footnote 2)
 
     def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
         _increasing("track.x", self.x)
         _increasing("track.y", self.y)
         _positive("track.speed_mm_min", self.speed_mm_min)
@@ -66,6 +67,7 @@ class RegionConfig:
     z: Span = _span(0.0, 1.6)  # [m]
 
     def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
         for key in ("x", "y", "z"):
             lo, hi = getattr(self, key)
             if hi < lo:
@@ -81,6 +83,7 @@ class GridConfig:
     dz: float = 0.2  # [m]
 
     def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
         for key in ("dx", "dy", "dz"):
             _positive(f"grid.{key}", getattr(self, key))
 
@@ -93,6 +96,7 @@ class RadioConfig:
     phase_range: str = "pi"  # "pi" (ThingMagic M6e) or "2pi"
 
     def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
         _positive("radio.frequency_hz", self.frequency_hz)
         _choice("radio.phase_range", self.phase_range, ("pi", "2pi"))
 
@@ -121,6 +125,7 @@ class SarConfig:
     kernel: str = "fast"  # "fast" (numba) or "reference" (numpy)
 
     def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
         _choice("sar.combine", self.combine, ("clusters", "channels"))
         _positive("sar.max_gap_wavelengths", self.max_gap_wavelengths)
         if self.min_cluster_reads < 1:
@@ -149,6 +154,7 @@ class ConvergenceConfig:
     dop: float = 0.008  # [1]
 
     def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
         for key in ("cx", "cy", "cz", "dop"):
             _positive(f"convergence.{key}", getattr(self, key))
 
@@ -185,6 +191,7 @@ class SimConfig:
     surface_reflection: float = 0.2  # amplitude reflection coefficient of furniture sides
 
     def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
         _choice("sim.preset", self.preset, ("thesis", "realistic"))
         for key in ("read_rate_hz", "feedback_hz", "beamwidth_deg", "dwell_s"):
             _positive(f"sim.{key}", getattr(self, key))
@@ -220,6 +227,7 @@ class Settings:
     sim: SimConfig = field(default_factory=SimConfig)
 
     def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
         for f in dataclasses.fields(self):
             getattr(self, f.name).check()
 

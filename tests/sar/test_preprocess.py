@@ -5,7 +5,13 @@ import pytest
 
 from rlsar.config import Settings
 from rlsar.records import Feedback, Reads
-from rlsar.sar.preprocess import fold_phase, gap_cluster_starts, prepare, synchronise, unwrap_segments
+from rlsar.sar.preprocess import (
+    fold_phase,
+    gap_cluster_starts,
+    prepare,
+    synchronise,
+    unwrap_segments,
+)
 
 
 def test_unwrap_restores_a_ramp_with_pi_jumps():

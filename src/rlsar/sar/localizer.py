@@ -29,7 +29,6 @@ from rlsar.sar.confidence import confidence_interval, dilution_of_precision, is_
 from rlsar.sar.hologram import KERNELS, VoxelGrid
 from rlsar.sar.preprocess import ClusterTail, CoherentGroups, GroupKey, prepare
 
-
 BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
 
 

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from rlsar.config import SPEED_OF_LIGHT, Settings
-from rlsar.records import Move, Reads, Scene, ScanLog
+from rlsar.records import Move, Reads, ScanLog, Scene
 from rlsar.sim.motion import plan_motion, sample_feedback, sample_read_times
 from rlsar.sim.radio import FCC_CHANNELS_HZ, RadioModel, readability
 from rlsar.sim.scene import check_scene_in_region, furniture_surfaces, settings_for_scene
