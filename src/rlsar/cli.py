@@ -7,6 +7,7 @@ Every expected failure becomes one line on standard error,
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 import click
@@ -16,6 +17,52 @@ from rlsar.errors import RlsarError
 from rlsar.records import ScanLog, read_feedback, read_reads, write_json
 
 EXIT_BAD_INPUT = 2
+
+
+def _outputs_options(fn):  # noqa: ANN001, ANN202 - a click decorator
+    """--twin, --twin-live and --db, shared by every session command."""
+    fn = click.option("--db", "db_path", type=click.Path(path_type=Path),
+                      help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")(fn)
+    fn = click.option("--no-db", is_flag=True, help="do not write the inventory")(fn)
+    fn = click.option("--twin-live", is_flag=True, help="stream the twin to a web viewer")(fn)
+    fn = click.option("--twin", "twin_path", type=click.Path(path_type=Path),
+                      help="save the digital twin as a rerun .rrd file")(fn)
+    return fn
+
+
+class _Outputs:
+    """The twin and the inventory of one session command, as listeners."""
+
+    def __init__(self, settings, scene, *, twin_path, twin_live, db_path, no_db,  # noqa: ANN001
+                 command: str, planner: str | None = None, source: str | None = None) -> None:
+        self.listeners: list = []
+        self.twin = None
+        self.inventory = None
+        self.run_id = None
+        if twin_path is not None or twin_live:
+            from rlsar.twin import Twin
+
+            self.twin = Twin(settings, scene, path=twin_path, live=twin_live,
+                             name=f"rlsar {command}")
+            self.listeners.append(self.twin)
+        if not no_db:
+            from rlsar.config import settings_to_dict
+            from rlsar.inventory import Inventory, InventoryRecorder
+
+            self.inventory = Inventory(db_path)
+            self.run_id = self.inventory.start_run(command, planner=planner, source=source,
+                                                   settings=settings_to_dict(settings))
+            self.listeners.append(InventoryRecorder(self.inventory, self.run_id))
+
+    def finish(self, estimates, distance_m=None, all_converged=None) -> list[str]:  # noqa: ANN001
+        moved: list[str] = []
+        if self.inventory is not None:
+            moved = self.inventory.finish_run(self.run_id, estimates, total_distance_m=distance_m,
+                                              all_converged=all_converged)
+            self.inventory.close()
+        if self.twin is not None:
+            self.twin.close()
+        return moved
 
 
 def _targets(value: str | None) -> list[str] | None:
@@ -41,16 +88,28 @@ def cli() -> None:
 @click.option("--config", "config_path", type=click.Path(path_type=Path), help="TOML settings")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@_outputs_options
 def localize(measurements: Path, feedback: Path, config_path: Path | None,
-             targets: str | None, json_out: str) -> None:
+             targets: str | None, json_out: str, twin_path: Path | None, twin_live: bool,
+             no_db: bool, db_path: Path | None) -> None:
     """Localize every target tag in recorded logs (thesis §3.2)."""
     from rlsar.sar.localizer import Localizer
+    from rlsar.session import StepEvent
 
     settings = load_settings(config_path)
     target_list = _targets(targets)
     log = ScanLog(read_feedback(feedback), read_reads(measurements))
+    outputs = _Outputs(settings, None, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
+                       no_db=no_db, command="localize", source=str(measurements))
     localizer = Localizer(settings, target_list)
     estimates = localizer.update(log)
+    path = tuple(zip(log.feedback.x.tolist(), log.feedback.y.tolist(), strict=True))
+    length = float(sum(((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) ** 0.5
+                       for a, b in zip(path, path[1:], strict=False)))
+    event = StepEvent(0, (), path, log, tuple(estimates), length, length)
+    for listener in outputs.listeners:
+        listener(event)
+    outputs.finish(estimates)
     result = {
         "tags": [e.to_json() for e in estimates],
         "unplaced_reads": localizer.unplaced_reads,
@@ -60,6 +119,67 @@ def localize(measurements: Path, feedback: Path, config_path: Path | None,
         done = sum(e.converged for e in estimates)
         click.echo(f"localized {len(estimates)} tags ({done} converged), "
                    f"{localizer.unplaced_reads} reads outside the feedback span", err=True)
+
+
+@cli.group()
+def inventory() -> None:
+    """The inventory map: runs, tags and their estimates over time."""
+
+
+_DB_OPTION = click.option("--db", "db_path", type=click.Path(path_type=Path),
+                          help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")
+
+
+@inventory.command("list")
+@_DB_OPTION
+def inventory_list(db_path: Path | None) -> None:
+    """Every known tag, its latest converged position, and whether it moved."""
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(db_path)
+    click.echo(f"{'EPC':<26}{'x':>7}{'y':>7}{'z':>7}  {'moved':<6}converged at")
+    for t in inv.tags():
+        pos = ["-" if v is None else f"{v:.2f}" for v in (t.x, t.y, t.z)]
+        when = "-" if t.converged_at is None else time.strftime(
+            "%Y-%m-%d %H:%M:%S", time.localtime(t.converged_at))
+        click.echo(f"{t.epc:<26}{pos[0]:>7}{pos[1]:>7}{pos[2]:>7}  "
+                   f"{'MOVED' if t.moved else '':<6}{when}")
+    inv.close()
+
+
+@inventory.command("show")
+@click.argument("epc")
+@_DB_OPTION
+def inventory_show(epc: str, db_path: Path | None) -> None:
+    """The estimate history of one tag."""
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(db_path)
+    rows = inv.history(epc)
+    inv.close()
+    if not rows:
+        raise click.BadParameter(f"no tag {epc} in the inventory", param_hint="EPC")
+    click.echo(f"{'run':>4}{'step':>5}{'x':>7}{'y':>7}{'z':>7}{'cx':>6}{'cy':>6}{'cz':>6}"
+               f"{'dop':>8}{'reads':>8}  converged")
+    for r in rows:
+        f = ["-" if r[k] is None else f"{r[k]:.2f}" for k in ("x", "y", "z", "cx", "cy", "cz")]
+        dop = "-" if r["dop"] is None else f"{r['dop']:.3f}"
+        click.echo(f"{r['run_id']:>4}{r['step']:>5}{f[0]:>7}{f[1]:>7}{f[2]:>7}{f[3]:>6}{f[4]:>6}"
+                   f"{f[5]:>6}{dop:>8}{r['reads']:>8}  {'yes' if r['converged'] else 'no'}")
+
+
+@inventory.command("export")
+@click.option("--csv", "csv_out", required=True, help="CSV path, or - for stdout")
+@_DB_OPTION
+def inventory_export(csv_out: str, db_path: Path | None) -> None:
+    """Every stored estimate as CSV."""
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(db_path)
+    n = inv.export_csv(csv_out)
+    inv.close()
+    if csv_out != "-":
+        click.echo(f"wrote {n} estimates to {csv_out}", err=True)
 
 
 def _one_line(text: str) -> str:
@@ -85,18 +205,30 @@ def _echo_progress(event) -> None:  # noqa: ANN001 - a StepEvent
               help="TOML settings, or a built-in name (calibrated, thesis)")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @click.option("--quiet", is_flag=True, help="no progress lines")
+@_outputs_options
 def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: Path | None,
-             config_path: str, json_out: str, quiet: bool) -> None:
+             config_path: str, json_out: str, quiet: bool, twin_path: Path | None,
+             twin_live: bool, no_db: bool, db_path: Path | None) -> None:
     """One closed-loop localization episode in the simulator (thesis §4.2)."""
     from rlsar.experiments.episode import load_scene, run_episode
     from rlsar.planning.registry import make_planner
+    from rlsar.sim.scene import check_scene_in_region, settings_for_scene
 
     settings = load_settings(config_path)
     scene = load_scene(scene_path)
     make_planner(planner)  # an unknown name fails before anything runs
-    listeners = [] if quiet else [_echo_progress]
+    scene_settings = settings_for_scene(settings, scene)
+    check_scene_in_region(scene, scene_settings, str(scene_path))
+    outputs = _Outputs(scene_settings, scene, twin_path=twin_path, twin_live=twin_live,
+                       db_path=db_path, no_db=no_db, command="simulate", planner=planner,
+                       source=str(scene_path))
+    listeners = ([] if quiet else [_echo_progress]) + outputs.listeners
     episode = run_episode(scene, settings, planner, seed, max_steps=max_steps,
                           listeners=listeners, record=record)
+    moved = outputs.finish(episode.result.estimates, episode.result.distance_m,
+                           episode.result.all_converged)
+    if moved and not quiet:
+        click.echo(f"moved since the last run: {', '.join(moved)}", err=True)
     write_json(episode.to_json(), json_out)
 
 
@@ -152,13 +284,19 @@ def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
 
     from rlsar.experiments.episode import load_scene, run_episode
     from rlsar.mapview import draw_map
+    from rlsar.sim.scene import settings_for_scene
 
     settings = load_settings(config_path)
     scene = load_scene("store")
     click.echo(f"rlsar demo: thesis store scene, {len(scene.tags)} tags, planner {planner}, "
                f"seed {seed}", err=True)
-    episode = run_episode(scene, settings, planner, seed, listeners=[_echo_progress],
-                          record=out / "recording")
+    outputs = _Outputs(settings_for_scene(settings, scene), scene, twin_path=out / "twin.rrd",
+                       twin_live=False, db_path=out / "inventory.sqlite", no_db=False,
+                       command="demo", planner=planner, source="store")
+    episode = run_episode(scene, settings, planner, seed,
+                          listeners=[_echo_progress, *outputs.listeners], record=out / "recording")
+    outputs.finish(episode.result.estimates, episode.result.distance_m,
+                   episode.result.all_converged)
     result = episode.to_json()
     write_json(result, out / "result.json")
     flown = np.array([p for i, e in enumerate(episode.result.events)
@@ -176,7 +314,8 @@ def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
     click.echo(f"\ndistance {result['total_distance_m']:.2f} m in {result['steps']} steps after "
                f"tau_init; {sum(t['converged'] for t in result['tags'])}/{len(result['tags'])} "
                f"converged; mean 3D error {sum(errs) / max(1, len(errs)):.3f} m")
-    click.echo(f"wrote {out}/result.json, {out}/map.png and {out}/recording/")
+    click.echo(f"wrote {out}/result.json, map.png, twin.rrd (open with: rerun {out}/twin.rrd), "
+               f"inventory.sqlite and recording/")
 
 
 def main(argv: list[str] | None = None) -> int:

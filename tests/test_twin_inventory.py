@@ -1,0 +1,121 @@
+import sqlite3
+
+import numpy as np
+import pytest
+
+from rlsar.cli import main
+from rlsar.config import Settings
+from rlsar.errors import InputDataError
+from rlsar.experiments.episode import run_episode
+from rlsar.inventory import _SCHEMA_V1, Inventory
+from rlsar.mapview import draw_map
+from rlsar.records import Scene, SceneTag, write_scene
+from rlsar.sar.localizer import TagEstimate
+from rlsar.sim.scene import settings_for_scene, store_scene
+from rlsar.twin import Twin, read_ply
+
+TINY = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2)),
+             extra={"furniture": [{"kind": "shelf", "x": [1.8, 2.2], "y": [1.1, 1.5],
+                                   "z": [0.0, 0.6], "levels": [0.0, 0.3, 0.6]}]})
+
+
+def _entities(path):
+    import rerun.chunk as ch
+
+    store = ch.RrdReader(str(path)).store()
+    tags = [c for c in store.stream() if str(c.entity_path) == "/world/tags"]
+    return set(store.schema().entity_paths()), tags
+
+
+def test_simulated_session_writes_a_twin_with_one_ellipsoid_per_tag(tmp_path):
+    settings = settings_for_scene(Settings(), TINY)
+    twin = Twin(settings, TINY, path=tmp_path / "t.rrd")
+    ep = run_episode(TINY, Settings(), "random", 1, max_steps=2, listeners=[twin])
+    twin.close()
+    paths, tag_chunks = _entities(tmp_path / "t.rrd")
+    for entity in ("/world/track", "/world/path", "/world/cloud", "/world/tags", "/world/truth",
+                   "/world/antenna"):
+        assert entity in paths
+    batch = tag_chunks[-1].to_record_batch()
+    centers = batch.column("Ellipsoids3D:centers").to_pylist()[-1]
+    assert len(centers) == 2 and batch.column("step").to_pylist()[-1] == ep.result.steps
+    labels = batch.column("Ellipsoids3D:labels").to_pylist()[-1]
+    assert sorted(labels) == ["A1", "B2"]
+
+
+def test_top_down_map_is_written(tmp_path):
+    ep = run_episode(store_scene(), Settings(), "spiral", 0, max_steps=1)
+    flown = np.array([p for e in ep.result.events for p in e.path])
+    png = draw_map(tmp_path / "m.png", ep.settings, ep.result.estimates, flown, store_scene())
+    assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 20_000
+
+
+def _estimate(epc, x, converged=True):
+    return TagEstimate(epc, (x, 1.0, 0.5), (0.2, 0.2, 0.4), 0.05, converged, 100, 100)
+
+
+def test_inventory_round_trip_and_moved_flag(tmp_path):
+    inv = Inventory(tmp_path / "inv.sqlite")
+    run = inv.start_run("simulate", planner="random")
+    inv.record(run, 0, [_estimate("A", 1.0), _estimate("B", 2.0, converged=False)])
+    inv.record(run, 1, [_estimate("A", 1.0), _estimate("B", 2.0)])
+    assert inv.finish_run(run, [_estimate("A", 1.0), _estimate("B", 2.0)]) == []
+    run2 = inv.start_run("simulate")
+    moved = inv.finish_run(run2, [_estimate("A", 1.05), _estimate("B", 2.6)])
+    assert moved == ["B"]
+    tags = {t.epc: t for t in inv.tags()}
+    assert tags["B"].moved and not tags["A"].moved and tags["B"].x == pytest.approx(2.6)
+    hist = inv.history("B")
+    assert [h["step"] for h in hist] == [0, 1] and [h["converged"] for h in hist] == [0, 1]
+    assert inv.export_csv(tmp_path / "e.csv") == 4
+    inv.close()
+    assert sqlite3.connect(tmp_path / "inv.sqlite").execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_an_older_database_opens_and_a_newer_one_is_refused(tmp_path):
+    old = tmp_path / "old.sqlite"
+    db = sqlite3.connect(old)
+    db.executescript(_SCHEMA_V1)
+    db.execute("INSERT INTO meta VALUES ('schema_version', '1')")
+    db.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES ('X', 1, 1)")
+    db.commit()
+    db.close()
+    inv = Inventory(old)
+    assert inv.schema_version == 1 and [t.epc for t in inv.tags()] == ["X"]
+    inv.close()
+    db = sqlite3.connect(old)
+    db.execute("UPDATE meta SET value='99'")
+    db.commit()
+    db.close()
+    with pytest.raises(InputDataError, match="newer than this rlsar"):
+        Inventory(old)
+
+
+def test_two_simulated_runs_with_one_tag_moved_flag_exactly_that_tag(tmp_path, capsys):
+    db = tmp_path / "inv.sqlite"
+    write_scene(TINY, tmp_path / "a.json")
+    moved = Scene((TINY.tags[0], SceneTag("B2", 0.8, 1.6, 0.2)))
+    write_scene(moved, tmp_path / "b.json")
+    for name in ("a", "b"):
+        assert main(["simulate", "--scene", str(tmp_path / f"{name}.json"), "--planner", "greedy",
+                     "--seed", "1", "--max-steps", "6", "--db", str(db), "--quiet",
+                     "--json", str(tmp_path / f"{name}.out.json")]) == 0
+    capsys.readouterr()
+    assert main(["inventory", "list", "--db", str(db)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    flagged = [ln.split()[0] for ln in lines[1:] if "MOVED" in ln]
+    assert flagged == ["B2"]
+
+
+def test_ply_point_cloud_ascii_and_binary(tmp_path):
+    pts = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 0.5]], dtype=np.float32)
+    head = "ply\nformat {}\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    (tmp_path / "a.ply").write_text(head.format("ascii 1.0") + "0 0 0\n1 2 0.5\n")
+    (tmp_path / "b.ply").write_bytes(head.format("binary_little_endian 1.0").encode() + pts.tobytes())
+    for name in ("a.ply", "b.ply"):
+        xyz, rgb = read_ply(tmp_path / name)
+        np.testing.assert_allclose(xyz, pts)
+        assert rgb is None
+    (tmp_path / "c.ply").write_text("not a ply")
+    with pytest.raises(InputDataError, match="not a PLY"):
+        read_ply(tmp_path / "c.ply")
