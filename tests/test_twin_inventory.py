@@ -109,7 +109,8 @@ def test_two_simulated_runs_with_one_tag_moved_flag_exactly_that_tag(tmp_path, c
 
 def test_ply_point_cloud_ascii_and_binary(tmp_path):
     pts = np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 0.5]], dtype=np.float32)
-    head = "ply\nformat {}\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    head = ("ply\nformat {}\nelement vertex 2\n"
+            "property float x\nproperty float y\nproperty float z\nend_header\n")
     (tmp_path / "a.ply").write_text(head.format("ascii 1.0") + "0 0 0\n1 2 0.5\n")
     (tmp_path / "b.ply").write_bytes(head.format("binary_little_endian 1.0").encode() + pts.tobytes())
     for name in ("a.ply", "b.ply"):
