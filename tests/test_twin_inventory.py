@@ -120,3 +120,48 @@ def test_ply_point_cloud_ascii_and_binary(tmp_path):
     (tmp_path / "c.ply").write_text("not a ply")
     with pytest.raises(InputDataError, match="not a PLY"):
         read_ply(tmp_path / "c.ply")
+
+
+def _software_depth_camera(depth_m):
+    rs = pytest.importorskip("pyrealsense2")
+    w, h = 64, 48
+    device = rs.software_device()
+    sensor = device.add_sensor("Depth")
+    intr = rs.intrinsics()
+    intr.width, intr.height, intr.ppx, intr.ppy, intr.fx, intr.fy = w, h, w / 2, h / 2, 50.0, 50.0
+    intr.model, intr.coeffs = rs.distortion.none, [0.0] * 5
+    vs = rs.video_stream()
+    vs.type, vs.width, vs.height, vs.fps, vs.bpp = rs.stream.depth, w, h, 30, 2
+    vs.fmt, vs.intrinsics, vs.index, vs.uid = rs.format.z16, intr, 0, 1
+    profile = sensor.add_video_stream(vs)
+    sensor.add_read_only_option(rs.option.depth_units, 0.001)
+    sync = rs.syncer()
+    sensor.open(profile)
+    sensor.start(sync)
+    count = [0]
+
+    def frames():
+        f = rs.software_video_frame()
+        f.pixels = np.full((h, w), int(depth_m * 1000), dtype=np.uint16)
+        f.bpp, f.stride, f.timestamp = 2, w * 2, float(count[0])
+        f.domain, f.frame_number = rs.timestamp_domain.hardware_clock, count[0]
+        f.profile = profile.as_video_stream_profile()
+        count[0] += 1
+        sensor.on_video_frame(f)
+        return sync.wait_for_frames(2000).get_depth_frame()
+
+    return frames, (device, sensor, sync)
+
+
+def test_depth_camera_cloud_is_placed_in_the_world_along_the_path():
+    from rlsar.config import CameraConfig
+    from rlsar.devices.camera import CloudAccumulator
+
+    frames, _keep = _software_depth_camera(2.35)  # the floor, seen from 2.4 - 0.05 m
+    cam = CloudAccumulator(CameraConfig(), 2.4, frames=frames)
+    first = cam.capture((1.0, 1.0))
+    np.testing.assert_allclose(first[:, 2], 0.0, atol=1e-3)
+    centre = first.mean(axis=0)
+    assert abs(centre[0] - 1.0) < 0.05 and abs(centre[1] - 1.1) < 0.05  # offset +0.1 m in y
+    cam.capture((2.0, 1.0))
+    assert cam.points[:, 0].max() > 2.5 and cam.points[:, 0].min() < 0.5  # grown along the path

@@ -24,6 +24,10 @@ def _outputs_options(fn):  # noqa: ANN001, ANN202 - a click decorator
     fn = click.option("--db", "db_path", type=click.Path(path_type=Path),
                       help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")(fn)
     fn = click.option("--no-db", is_flag=True, help="do not write the inventory")(fn)
+    fn = click.option("--camera", is_flag=True,
+                      help="build the twin's cloud from a RealSense camera (extra: camera)")(fn)
+    fn = click.option("--cloud", "cloud_path", type=click.Path(path_type=Path),
+                      help="the store's point cloud for the twin, a PLY file")(fn)
     fn = click.option("--twin-live", is_flag=True, help="stream the twin to a web viewer")(fn)
     fn = click.option("--twin", "twin_path", type=click.Path(path_type=Path),
                       help="save the digital twin as a rerun .rrd file")(fn)
@@ -34,16 +38,23 @@ class _Outputs:
     """The twin and the inventory of one session command, as listeners."""
 
     def __init__(self, settings, scene, *, twin_path, twin_live, db_path, no_db,  # noqa: ANN001
-                 command: str, planner: str | None = None, source: str | None = None) -> None:
+                 command: str, planner: str | None = None, source: str | None = None,
+                 cloud_path: Path | None = None, camera: bool = False) -> None:
         self.listeners: list = []
         self.twin = None
         self.inventory = None
         self.run_id = None
         if twin_path is not None or twin_live:
-            from rlsar.twin import Twin
+            from rlsar.twin import Twin, read_ply
 
-            self.twin = Twin(settings, scene, path=twin_path, live=twin_live,
-                             name=f"rlsar {command}")
+            cloud = read_ply(cloud_path) if cloud_path is not None else None
+            accumulator = None
+            if camera:
+                from rlsar.devices.camera import CloudAccumulator
+
+                accumulator = CloudAccumulator(settings.camera, settings.track.antenna_z)
+            self.twin = Twin(settings, scene, path=twin_path, live=twin_live, cloud=cloud,
+                             camera=accumulator, name=f"rlsar {command}")
             self.listeners.append(self.twin)
         if not no_db:
             from rlsar.config import settings_to_dict
@@ -91,7 +102,7 @@ def cli() -> None:
 @_outputs_options
 def localize(measurements: Path, feedback: Path, config_path: Path | None,
              targets: str | None, json_out: str, twin_path: Path | None, twin_live: bool,
-             no_db: bool, db_path: Path | None) -> None:
+             cloud_path: Path | None, camera: bool, no_db: bool, db_path: Path | None) -> None:
     """Localize every target tag in recorded logs (thesis §3.2)."""
     from rlsar.sar.localizer import Localizer
     from rlsar.session import StepEvent
@@ -100,7 +111,8 @@ def localize(measurements: Path, feedback: Path, config_path: Path | None,
     target_list = _targets(targets)
     log = ScanLog(read_feedback(feedback), read_reads(measurements))
     outputs = _Outputs(settings, None, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
-                       no_db=no_db, command="localize", source=str(measurements))
+                       no_db=no_db, command="localize", source=str(measurements),
+                       cloud_path=cloud_path, camera=camera)
     localizer = Localizer(settings, target_list)
     estimates = localizer.update(log)
     path = tuple(zip(log.feedback.x.tolist(), log.feedback.y.tolist(), strict=True))
@@ -208,7 +220,8 @@ def _echo_progress(event) -> None:  # noqa: ANN001 - a StepEvent
 @_outputs_options
 def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: Path | None,
              config_path: str, json_out: str, quiet: bool, twin_path: Path | None,
-             twin_live: bool, no_db: bool, db_path: Path | None) -> None:
+             twin_live: bool, cloud_path: Path | None, camera: bool, no_db: bool,
+             db_path: Path | None) -> None:
     """One closed-loop localization episode in the simulator (thesis §4.2)."""
     from rlsar.experiments.episode import load_scene, run_episode
     from rlsar.planning.registry import make_planner
@@ -221,7 +234,7 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
     check_scene_in_region(scene, scene_settings, str(scene_path))
     outputs = _Outputs(scene_settings, scene, twin_path=twin_path, twin_live=twin_live,
                        db_path=db_path, no_db=no_db, command="simulate", planner=planner,
-                       source=str(scene_path))
+                       source=str(scene_path), cloud_path=cloud_path, camera=camera)
     listeners = ([] if quiet else [_echo_progress]) + outputs.listeners
     episode = run_episode(scene, settings, planner, seed, max_steps=max_steps,
                           listeners=listeners, record=record)

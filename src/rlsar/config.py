@@ -215,6 +215,26 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class CameraConfig:
+    """A depth camera on the antenna carriage, looking straight down (thesis §4.1, ch. 7).
+
+    The offset is from the antenna's phase centre to the camera's optical
+    centre, in the world frame; the image's top edge points to world +y.
+    """
+
+    offset_x_m: float = 0.0  # [m]
+    offset_y_m: float = 0.1  # [m]
+    offset_z_m: float = -0.05  # [m]
+    voxel_m: float = 0.03  # [m] the accumulated cloud keeps one point per voxel
+    max_depth_m: float = 4.0  # [m] farther returns are dropped
+
+    def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
+        _positive("camera.voxel_m", self.voxel_m)
+        _positive("camera.max_depth_m", self.max_depth_m)
+
+
+@dataclass(frozen=True)
 class Settings:
     """Every setting of one rlsar run; sections mirror the TOML tables."""
 
@@ -225,6 +245,7 @@ class Settings:
     sar: SarConfig = field(default_factory=SarConfig)
     convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""

@@ -9,7 +9,8 @@ Static entities: the track bounds, the localization region, the
 environment's point cloud and, in simulation, the true tag positions.
 
 Entity paths: ``world/track``, ``world/region``, ``world/cloud``,
-``world/truth``, ``world/antenna``, ``world/path``, ``world/tags``.
+``world/truth``, ``world/antenna``, ``world/path``, ``world/tags``, and
+``world/camera_cloud`` when a live depth camera builds the environment.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rlsar.config import Settings
+from rlsar.devices.camera import CloudAccumulator
 from rlsar.errors import InputDataError
 from rlsar.records import Scene
 from rlsar.session import StepEvent
@@ -115,6 +117,8 @@ class Twin:
         live: serve the recording over gRPC and open the web viewer on it.
         cloud: an environment point cloud (points, colours) to use instead of the
             scene's synthetic furniture (a surveyed store's PLY file).
+        camera: a live depth camera; after every scan it takes a frame where the
+            antenna stopped and the accumulated cloud replaces the static one.
         name: recording name, shown in the viewer.
     """
 
@@ -126,6 +130,7 @@ class Twin:
         path: str | Path | None = None,
         live: bool = False,
         cloud: tuple[np.ndarray, np.ndarray | None] | None = None,
+        camera: CloudAccumulator | None = None,
         name: str = "rlsar",
     ) -> None:
         import rerun as rr
@@ -141,7 +146,8 @@ class Twin:
             uri = self.rec.serve_grpc()
             rr.serve_web_viewer(connect_to=uri, open_browser=True)
         self._path: list[tuple[float, float, float]] = []
-        self._log_static(scene, cloud)
+        self.camera = camera
+        self._log_static(scene, cloud if camera is None else (np.zeros((0, 3)), None))
 
     def _log_static(self, scene: Scene | None, cloud) -> None:
         rr, s = self._rr, self.settings
@@ -158,7 +164,7 @@ class Twin:
             colors=[(180, 180, 180)], radii=0.004), static=True)
         if cloud is None and scene is not None:
             cloud = furniture_cloud(scene)
-        if cloud is not None:
+        if cloud is not None and len(cloud[0]):
             points, colours = cloud
             rec.log("world/cloud", rr.Points3D(points, colors=colours, radii=0.008), static=True)
         if scene is not None:
@@ -176,6 +182,10 @@ class Twin:
         self._path += [(float(x), float(y), z) for x, y in event.path[start:]]
         rec.log("world/path", rr.LineStrips3D([self._path], colors=[(76, 114, 176)], radii=0.008))
         rec.log("world/antenna", rr.Points3D([self._path[-1]], colors=[(255, 160, 0)], radii=0.05))
+        if self.camera is not None:
+            self.camera.capture(self._path[-1][:2])
+            rec.log("world/camera_cloud", rr.Points3D(self.camera.points, colors=[(150, 150, 150)],
+                                                      radii=0.008))
         located = [e for e in event.estimates if e.position is not None]
         if not located:
             return
