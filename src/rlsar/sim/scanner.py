@@ -88,6 +88,25 @@ class SimScanner:
         self._clock = motion.end_time + PAUSE_BETWEEN_SCANS_S
         return ScanLog(feedback, reads)
 
+    def reads_on_path(self, t_knots: np.ndarray, xy_knots: np.ndarray) -> Reads:
+        """Reads along a piecewise-linear path given by knot times [s] and positions [m].
+
+        The hardware-in-the-loop reader uses this with the real track's
+        feedback rows as knots.
+        """
+        t_knots = np.asarray(t_knots, dtype=np.float64)
+        xy_knots = np.asarray(xy_knots, dtype=np.float64)
+        if t_knots.size < 2 or t_knots[-1] <= t_knots[0]:
+            return Reads.empty()
+        duration = float(t_knots[-1] - t_knots[0])
+        n = self.rng.poisson(self.settings.sim.read_rate_hz * duration)
+        t = np.sort(self.rng.uniform(t_knots[0], t_knots[-1], n))
+        xy = np.column_stack([np.interp(t, t_knots, xy_knots[:, 0]),
+                              np.interp(t, t_knots, xy_knots[:, 1])])
+        n_tags = self._tags.shape[0]
+        tag = self.rng.integers(0, n_tags, t.size) if n_tags else np.zeros(0, dtype=np.int64)
+        return self._reads(t, tag, xy)
+
     def _frequencies(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if not self._hopping:
             return np.full(t.size, self.settings.radio.frequency_hz), np.zeros(t.size)

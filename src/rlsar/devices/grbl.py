@@ -1,0 +1,251 @@
+"""The grbl 1.1 track driver (thesis §3.2.1, §4.1): G-code over serial, position by polling.
+
+``ok`` answers when a line enters grbl's planner buffer, not when the motion
+ends, so a move is done only when a status report says ``Idle`` at the
+setpoint. Every setpoint is checked against the track bounds before it is
+sent; ``error:N`` and ``ALARM:N`` become :class:`GrblError` with grbl's
+meaning; on any fault the driver sends a feed hold (``!``).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from urllib.parse import parse_qs, urlparse
+
+from rlsar.config import TrackConfig
+from rlsar.errors import TrackError
+
+POLL_HZ = 10.0  # [Hz] status polling while moving (grbl wiki: 5 Hz recommended, 10 Hz works)
+ARRIVAL_TOLERANCE_M = 0.0005  # [m] Idle within this of the setpoint counts as arrived
+GREETING_TIMEOUT_S = 5.0
+LINE_TIMEOUT_S = 5.0
+
+GRBL_ERRORS = {
+    1: "G-code words consist of a letter and a value; letter was not found",
+    2: "numeric value format is not valid or missing an expected value",
+    3: "grbl '$' system command was not recognized or supported",
+    9: "G-code locked out during alarm or jog state",
+    15: "jog target exceeds machine travel",
+    20: "unsupported or invalid g-code command found in block",
+    22: "feed rate has not yet been set or is undefined",
+    33: "motion command has an invalid target",
+}
+GRBL_ALARMS = {
+    1: "hard limit triggered; machine position is likely lost, re-homing is recommended",
+    2: "soft limit: the motion target exceeds machine travel",
+    3: "reset while in motion; position is likely lost, re-homing is recommended",
+    4: "probe fail: the probe is not in the expected initial state",
+    5: "probe fail: the probe did not contact the workpiece",
+    6: "homing fail: reset during the active homing cycle",
+    7: "homing fail: safety door was opened during the active homing cycle",
+    8: "homing fail: cycle failed to clear the limit switch when pulling off",
+    9: "homing fail: could not find the limit switch within search distance",
+}
+
+
+class GrblError(TrackError):
+    """grbl reported an error or an alarm, or stopped answering."""
+
+
+@dataclass(frozen=True)
+class Status:
+    """One parsed status report: state and machine position [mm]."""
+
+    state: str
+    mpos_mm: tuple[float, float, float]
+
+
+_STATUS = re.compile(r"^<([^|>]+)\|(.*)>$")
+
+
+def parse_status(line: str, wco_mm: tuple[float, float, float] | None) -> tuple[Status, tuple]:
+    """Parse ``<State|MPos:x,y,z|...>`` (or ``WPos`` with the last ``WCO``); fields in any order.
+
+    Returns the status (positions as machine positions) and the work offset in force.
+    """
+    m = _STATUS.match(line.strip())
+    if not m:
+        raise GrblError(f"grbl: not a status report: {line!r}")
+    fields = dict(f.split(":", 1) for f in m.group(2).split("|") if ":" in f)
+    if "WCO" in fields:
+        wco_mm = tuple(float(v) for v in fields["WCO"].split(","))[:3]  # type: ignore[assignment]
+    if "MPos" in fields:
+        pos = tuple(float(v) for v in fields["MPos"].split(","))[:3]
+    elif "WPos" in fields:
+        wpos = tuple(float(v) for v in fields["WPos"].split(","))[:3]
+        offset = wco_mm or (0.0, 0.0, 0.0)
+        pos = tuple(w + o for w, o in zip(wpos, offset, strict=True))  # MPos = WPos + WCO
+    else:
+        raise GrblError(f"grbl: status report without a position: {line!r}")
+    return Status(m.group(1).split(":")[0], pos), wco_mm  # type: ignore[arg-type]
+
+
+def open_serial(url: str, timeout_s: float = 0.05):  # noqa: ANN201 - a serial.Serial
+    """Open ``serial:///dev/ttyACM0?baud=115200`` or any pyserial URL (``loop://``, ``socket://``)."""
+    try:
+        import serial
+    except ImportError as exc:  # pragma: no cover - pyserial is a dependency
+        raise TrackError(f"pyserial is missing ({exc})") from None
+    parsed = urlparse(url)
+    baud = int(parse_qs(parsed.query).get("baud", ["115200"])[0])
+    try:
+        if parsed.scheme == "serial":
+            return serial.Serial(parsed.path, baudrate=baud, timeout=timeout_s)
+        return serial.serial_for_url(url.split("?")[0] if parsed.scheme == "loop" else url,
+                                     baudrate=baud, timeout=timeout_s)
+    except (serial.SerialException, ValueError) as exc:
+        raise TrackError(f"cannot open track port {url}: {exc}") from None
+
+
+class GrblTrack:
+    """A 2D track driven by grbl 1.1 over a serial port.
+
+    Args:
+        url: the port (see :func:`open_serial`).
+        track: bounds and speed; every setpoint is checked against the bounds.
+        poll_hz: status polling rate while moving.
+        clock: the host clock that timestamps feedback rows (Unix seconds).
+    """
+
+    def __init__(self, url: str, track: TrackConfig, *, poll_hz: float = POLL_HZ,
+                 clock: Callable[[], float] = time.time) -> None:
+        self.url = url
+        self.track = track
+        self.poll_hz = poll_hz
+        self.clock = clock
+        self.port = open_serial(url)
+        self.settings: dict[str, str] = {}
+        self._wco: tuple[float, float, float] | None = None
+        self._buffer = b""
+        self.position_m: tuple[float, float] = (0.0, 0.0)
+
+    # ---------------------------------------------------------------- lines
+    def _readline(self, timeout_s: float) -> str | None:
+        end = time.monotonic() + timeout_s
+        while True:
+            if b"\n" in self._buffer:
+                line, self._buffer = self._buffer.split(b"\n", 1)
+                text = line.decode("ascii", "replace").strip()
+                if text:
+                    return text
+                continue
+            if time.monotonic() > end:
+                return None
+            try:
+                chunk = self.port.read(256)
+            except OSError as exc:
+                raise GrblError(f"grbl: serial link lost ({exc})") from None
+            self._buffer += chunk
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self.port.write(data)
+            self.port.flush()
+        except OSError as exc:
+            raise GrblError(f"grbl: serial link lost ({exc})") from None
+
+    def _check(self, line: str) -> None:
+        if line.startswith("error:"):
+            code = int(line.split(":")[1])
+            raise GrblError(f"grbl error:{code}: {GRBL_ERRORS.get(code, 'unknown error')}")
+        if line.startswith("ALARM:"):
+            code = int(line.split(":")[1])
+            raise GrblError(f"grbl ALARM:{code}: {GRBL_ALARMS.get(code, 'unknown alarm')}")
+
+    def command(self, line: str, timeout_s: float = LINE_TIMEOUT_S) -> list[str]:
+        """Send one line and collect what comes back up to its ``ok``."""
+        self._write((line + "\n").encode("ascii"))
+        got: list[str] = []
+        while True:
+            reply = self._readline(timeout_s)
+            if reply is None:
+                raise GrblError(f"grbl: no answer to {line!r} within {timeout_s} s")
+            self._check(reply)
+            if reply == "ok":
+                return got
+            if not reply.startswith("<"):
+                got.append(reply)
+
+    # -------------------------------------------------------------- session
+    def connect(self) -> None:
+        """Reset, wait for the ``Grbl 1.1`` greeting, read ``$$``, set mm and absolute mode."""
+        self._write(b"\x18")
+        end = time.monotonic() + GREETING_TIMEOUT_S
+        while True:
+            line = self._readline(max(0.0, end - time.monotonic()))
+            if line is None:
+                raise GrblError(f"grbl: no 'Grbl 1.1' greeting on {self.url}")
+            if line.startswith("Grbl 1.1"):
+                break
+            if line.startswith("ALARM:"):  # an alarm from before the reset: say what it was
+                self._check(line)
+        for line in self.command("$$"):
+            if line.startswith("$") and "=" in line:
+                key, value = line.split("=", 1)
+                self.settings[key] = value.split()[0]
+        self.command("G21 G90")
+        self.position_m = self.poll()
+
+    def poll(self) -> tuple[float, float]:
+        """Ask for one status report and return the antenna (x, y) [m]."""
+        status = self._status()
+        return (status.mpos_mm[0] / 1000.0, status.mpos_mm[1] / 1000.0)
+
+    def _status(self) -> Status:
+        self._write(b"?")
+        end = time.monotonic() + LINE_TIMEOUT_S
+        while True:
+            line = self._readline(max(0.0, end - time.monotonic()))
+            if line is None:
+                raise GrblError("grbl: no status report within 5 s (link lost?)")
+            self._check(line)
+            if line.startswith("<"):
+                status, self._wco = parse_status(line, self._wco)
+                if status.state.startswith("Alarm"):
+                    raise GrblError("grbl: in alarm state (unlock with $X after checking the track)")
+                return status
+
+    def hold(self) -> None:
+        """Feed hold: stop the motion now (``!``); errors while stopping are ignored."""
+        try:
+            self.port.write(b"!")
+            self.port.flush()
+        except OSError:
+            pass
+
+    def move_to(self, x: float, y: float, speed_mm_min: float,
+                on_feedback: Callable[[float, float, float], None]) -> None:
+        """Move in a straight line to (x, y) [m], reporting (t, x, y) rows until Idle there.
+
+        Raises:
+            TrackError: the setpoint is out of bounds (nothing is sent).
+            GrblError: grbl reported an error or alarm, or stopped answering
+                (a feed hold has been sent).
+        """
+        self.track.require(x, y)
+        try:
+            self.command(f"G1 X{x * 1000:.3f} Y{y * 1000:.3f} F{speed_mm_min:.1f}")
+            period = 1.0 / self.poll_hz
+            while True:
+                t = self.clock()
+                status = self._status()
+                px, py = status.mpos_mm[0] / 1000.0, status.mpos_mm[1] / 1000.0
+                self.position_m = (px, py)
+                on_feedback(t, px, py)
+                if status.state == "Idle" and abs(px - x) <= ARRIVAL_TOLERANCE_M and \
+                        abs(py - y) <= ARRIVAL_TOLERANCE_M:
+                    return
+                time.sleep(max(0.0, period - (self.clock() - t)))
+        except TrackError:
+            self.hold()
+            raise
+
+    def close(self) -> None:
+        """Close the port."""
+        try:
+            self.port.close()
+        except OSError:
+            pass

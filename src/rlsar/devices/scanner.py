@@ -1,0 +1,138 @@
+"""The hardware scanner: a trajectory on the real track while the reader reads on its own thread.
+
+Every feedback row and every read is appended to ``feedback.csv`` and
+``measurements.csv`` in the record folder as it arrives (a crash loses
+nothing). A fault (grbl alarm or error, lost serial link, reader failure)
+sends a feed hold, stops the reader and raises :class:`ScanAborted`, which
+carries the partial log.
+"""
+
+from __future__ import annotations
+
+import csv
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from rlsar.devices.grbl import GrblTrack
+from rlsar.devices.readers import Reader
+from rlsar.errors import RlsarError, TrackError
+from rlsar.records import FEEDBACK_COLUMNS, READ_COLUMNS, Feedback, Move, Reads, ScanLog
+
+
+class ScanAborted(TrackError):
+    """A scan ended on a fault; ``log`` holds everything recorded before it."""
+
+    def __init__(self, message: str, log: ScanLog) -> None:
+        super().__init__(message)
+        self.log = log
+
+
+class _Appender:
+    """Appends rows to a CSV file with its header, flushing every row."""
+
+    def __init__(self, path: Path, header: Sequence[str]) -> None:
+        new = not path.exists() or path.stat().st_size == 0
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.fh = path.open("a", newline="")
+        self.writer = csv.writer(self.fh)
+        if new:
+            self.writer.writerow(header)
+            self.fh.flush()
+
+    def rows(self, rows: list[list]) -> None:
+        self.writer.writerows(rows)
+        self.fh.flush()
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+class HardwareScanner:
+    """Scans on a grbl track with a reader (thesis §3.2.1); the Scanner of DESIGN.md.
+
+    Args:
+        track: a connected :class:`GrblTrack`.
+        reader: any :class:`~rlsar.devices.readers.Reader`.
+        record: folder that receives ``feedback.csv`` and ``measurements.csv`` as they grow.
+    """
+
+    def __init__(self, track: GrblTrack, reader: Reader, *, record: str | Path | None = None) -> None:
+        self.track = track
+        self.reader = reader
+        self.record = Path(record) if record is not None else None
+        self._lock = threading.Lock()
+
+    @property
+    def position(self) -> tuple[float, float]:
+        """Antenna (x, y) [m] from the last status report."""
+        return self.track.position_m
+
+    def scan(self, trajectory: Sequence[Move]) -> ScanLog:
+        """Fly the moves, reading where flagged; on a fault raise ScanAborted with what was kept."""
+        for i, m in enumerate(trajectory):  # refuse the whole trajectory before moving at all
+            self.track.track.require(m.x, m.y, f"move {i + 1}")
+        fb_rows: list[tuple[float, float, float]] = []
+        read_parts: list[Reads] = []
+        reading = threading.Event()
+        fb_out = read_out = None
+        if self.record is not None:
+            fb_out = _Appender(self.record / "feedback.csv", FEEDBACK_COLUMNS)
+            read_out = _Appender(self.record / "measurements.csv", (*READ_COLUMNS, "antenna"))
+
+        def on_reads(reads: Reads) -> None:
+            if not reading.is_set() or not len(reads):
+                return
+            with self._lock:
+                read_parts.append(reads)
+                if read_out is not None:
+                    read_out.rows([[repr(float(r.t)), str(r.e), repr(float(r.s)), repr(float(r.p)),
+                                    repr(float(r.f)), int(r.a)] for r in _rows(reads)])
+
+        def on_feedback(t: float, x: float, y: float) -> None:
+            with self._lock:
+                fb_rows.append((t, x, y))
+                if fb_out is not None:
+                    fb_out.rows([[repr(t), repr(x), repr(y)]])
+            observe = getattr(self.reader, "observe", None)
+            if observe is not None:
+                observe(t, x, y)
+
+        def log() -> ScanLog:
+            with self._lock:
+                fb = np.array(fb_rows, dtype=np.float64).reshape(-1, 3)
+                return ScanLog(Feedback(fb[:, 0], fb[:, 1], fb[:, 2]), Reads.concat(read_parts))
+
+        self.reader.start(on_reads)
+        try:
+            on_feedback(self.track.clock(), *self.track.poll())
+            for m in trajectory:
+                if m.read:
+                    reading.set()
+                else:
+                    reading.clear()
+                self.track.move_to(m.x, m.y, m.speed_mm_min, on_feedback)
+            reading.clear()
+        except RlsarError as exc:
+            self.track.hold()
+            raise ScanAborted(f"scan stopped: {exc}", log()) from None
+        finally:
+            self.reader.stop()
+            for out in (fb_out, read_out):
+                if out is not None:
+                    out.close()
+        return log()
+
+
+class _Row:
+    __slots__ = ("a", "e", "f", "p", "s", "t")
+
+
+def _rows(reads: Reads):  # noqa: ANN202
+    for i in range(len(reads)):
+        r = _Row()
+        r.t, r.e, r.s = reads.t[i], reads.epc[i], reads.rssi_dbm[i]
+        r.p, r.f, r.a = reads.phase_rad[i], reads.frequency_hz[i], reads.antenna[i]
+        yield r
