@@ -64,11 +64,20 @@ class HardwareScanner:
         self.reader = reader
         self.record = Path(record) if record is not None else None
         self._lock = threading.Lock()
+        self._fb_rows: list[tuple[float, float, float]] = []
+        self._read_parts: list[Reads] = []
 
     @property
     def position(self) -> tuple[float, float]:
         """Antenna (x, y) [m] from the last status report."""
         return self.track.position_m
+
+    def partial(self) -> ScanLog:
+        """What the scan in progress (or the last one) has recorded so far."""
+        with self._lock:
+            fb = np.array(self._fb_rows, dtype=np.float64).reshape(-1, 3)
+            reads = Reads.concat(list(self._read_parts))
+        return ScanLog(Feedback(fb[:, 0], fb[:, 1], fb[:, 2]), reads)
 
     def scan(self, trajectory: Sequence[Move]) -> ScanLog:
         """Fly the moves, reading where flagged; on a fault raise ScanAborted with what was kept."""
@@ -76,6 +85,8 @@ class HardwareScanner:
             self.track.track.require(m.x, m.y, f"move {i + 1}")
         fb_rows: list[tuple[float, float, float]] = []
         read_parts: list[Reads] = []
+        with self._lock:
+            self._fb_rows, self._read_parts = fb_rows, read_parts
         reading = threading.Event()
         fb_out = read_out = None
         if self.record is not None:

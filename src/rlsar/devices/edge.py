@@ -1,0 +1,337 @@
+"""The edge agent and its server link over ZeroMQ (thesis §4.1, chapter 7).
+
+The edge (on the Raspberry Pi) owns the track and the reader; the server
+runs the closed loop against an :class:`EdgeScanner`, which is a Scanner
+like any other. Messages are JSON with a protocol version ``v``:
+
+- server → edge: ``hello``; ``scan`` with a trajectory (SPEC.md moves).
+- edge → server: ``hello`` (bounds, position); while scanning, ``feedback``
+  and ``reads`` chunks as they arrive and a ``heartbeat`` every second;
+  then ``done`` (the final position) or ``error`` (a one-line reason).
+
+The edge binds to loopback unless CurveZMQ keys are given (``rlsar keys``);
+with keys, only clients whose public key is in ``authorized/`` get anything.
+A server that hears nothing for ``timeout_s`` stops with a :class:`LinkError`
+(carrying the reads so far); CurveZMQ drops strangers silently, so the
+message names authentication as a likely cause.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import queue
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlparse
+
+import numpy as np
+
+from rlsar.errors import LinkError, RlsarError
+from rlsar.records import Feedback, Move, Reads, ScanLog, trajectory_to_list
+
+PROTOCOL_VERSION = 1
+HEARTBEAT_S = 1.0  # [s] edge heartbeat while a scan runs
+TIMEOUT_S = 5.0  # [s] silence after which the server gives the edge up
+CHUNK_S = 0.25  # [s] the edge batches rows this long before sending
+
+
+def _zmq() -> Any:
+    import zmq
+
+    return zmq
+
+
+def is_loopback(endpoint: str) -> bool:
+    """Whether a ``tcp://host:port`` endpoint is on the loopback interface."""
+    host = urlparse(endpoint).hostname or ""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def make_keys(directory: str | Path) -> dict[str, Path]:
+    """Create CurveZMQ key pairs for the edge (``server``) and one client, and authorise it.
+
+    Layout: ``server.key``/``server.key_secret``, ``client.key``/``client.key_secret``,
+    and ``authorized/client.key`` (the public keys the edge accepts).
+    """
+    import zmq.auth
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    server_pub, server_sec = zmq.auth.create_certificates(directory, "server")
+    client_pub, client_sec = zmq.auth.create_certificates(directory, "client")
+    authorized = directory / "authorized"
+    authorized.mkdir(exist_ok=True)
+    (authorized / "client.key").write_text(Path(client_pub).read_text())
+    return {"server": Path(server_sec), "client": Path(client_sec), "authorized": authorized}
+
+
+def _reads_to_json(reads: Reads) -> dict[str, list]:
+    return {"t": reads.t.tolist(), "epc": reads.epc.tolist(), "rssi_dbm": reads.rssi_dbm.tolist(),
+            "phase_rad": reads.phase_rad.tolist(), "frequency_hz": reads.frequency_hz.tolist(),
+            "antenna": reads.antenna.tolist()}
+
+
+def _reads_from_json(cols: dict[str, list]) -> Reads:
+    return Reads.from_columns(cols["t"], cols["epc"], cols["rssi_dbm"], cols["phase_rad"],
+                              cols["frequency_hz"], cols["antenna"])
+
+
+class EdgeAgent:
+    """Serves scans of a local Scanner (a HardwareScanner) to one server at a time."""
+
+    def __init__(self, scanner: Any, bind: str, *, keys: str | Path | None = None,
+                 track_bounds: dict[str, Any] | None = None) -> None:
+        zmq = _zmq()
+        if not is_loopback(bind) and keys is None:
+            raise LinkError(f"{bind}: binding beyond loopback needs CurveZMQ keys (rlsar keys DIR)")
+        self.scanner = scanner
+        self.track_bounds = track_bounds or {}
+        self._stop = threading.Event()
+        self._idle = threading.Event()
+        self._idle.set()
+        self.ctx = zmq.Context()
+        self.auth = None
+        self.sock = self.ctx.socket(zmq.ROUTER)
+        self.sock.setsockopt(zmq.LINGER, 0)
+        if keys is not None:
+            import zmq.auth
+            from zmq.auth.thread import ThreadAuthenticator
+
+            keys = Path(keys)
+            self.auth = ThreadAuthenticator(self.ctx)
+            self.auth.start()
+            self.auth.configure_curve(domain="*", location=str(keys / "authorized"))
+            pub, sec = zmq.auth.load_certificate(keys / "server.key_secret")
+            self.sock.curve_publickey, self.sock.curve_secretkey = pub, sec
+            self.sock.curve_server = True
+        try:
+            self.sock.bind(bind)
+        except zmq.ZMQError as exc:
+            self.close()
+            raise LinkError(f"{bind}: cannot bind ({exc})") from None
+
+    def _send(self, ident: bytes, msg: dict[str, Any]) -> None:
+        msg = {"v": PROTOCOL_VERSION, **msg}
+        self.sock.send_multipart([ident, json.dumps(msg).encode()])
+
+    def serve(self, max_requests: int | None = None) -> None:
+        """Answer requests until stopped (or after ``max_requests`` scans)."""
+        self._idle.clear()
+        try:
+            self._serve(max_requests)
+        finally:
+            self._idle.set()
+
+    def _serve(self, max_requests: int | None) -> None:
+        zmq = _zmq()
+        served = 0
+        poller = zmq.Poller()
+        poller.register(self.sock, zmq.POLLIN)
+        while not self._stop.is_set():
+            if not dict(poller.poll(200)):
+                continue
+            ident, raw = self.sock.recv_multipart()
+            try:
+                msg = json.loads(raw)
+            except ValueError:
+                self._send(ident, {"type": "error", "message": "not JSON"})
+                continue
+            if msg.get("v") != PROTOCOL_VERSION:
+                self._send(ident, {"type": "error",
+                                   "message": f"protocol {msg.get('v')} != {PROTOCOL_VERSION}"})
+                continue
+            if msg.get("type") == "hello":
+                self._send(ident, {"type": "hello", "track": self.track_bounds,
+                                   "position": list(self.scanner.position)})
+            elif msg.get("type") == "scan":
+                self._scan(ident, [Move(**m) for m in msg["trajectory"]])
+                served += 1
+                if max_requests is not None and served >= max_requests:
+                    return
+            else:
+                self._send(ident, {"type": "error", "message": f"unknown type {msg.get('type')}"})
+
+    def _scan(self, ident: bytes, moves: list[Move]) -> None:
+        events: queue.Queue = queue.Queue()
+        result: dict[str, Any] = {}
+
+        def work() -> None:
+            try:
+                result["log"] = self.scanner.scan(moves)
+            except RlsarError as exc:
+                result["error"] = str(exc)
+            finally:
+                events.put(None)
+
+        sent_fb = sent_reads = 0
+        thread = threading.Thread(target=work, daemon=True)
+        thread.start()
+        last_beat = time.monotonic()
+        finished = False
+        while not finished:
+            try:
+                finished = events.get(timeout=CHUNK_S) is None
+            except queue.Empty:
+                pass
+            log = self.scanner.partial() if hasattr(self.scanner, "partial") else None
+            if log is not None:
+                sent_fb, sent_reads = self._send_new(ident, log, sent_fb, sent_reads)
+            if time.monotonic() - last_beat >= HEARTBEAT_S:
+                self._send(ident, {"type": "heartbeat"})
+                last_beat = time.monotonic()
+        final = result.get("log") or (getattr(self.scanner, "partial", lambda: None)())
+        if final is not None:
+            self._send_new(ident, final, sent_fb, sent_reads)
+        if "error" in result:
+            self._send(ident, {"type": "error", "message": result["error"]})
+        else:
+            self._send(ident, {"type": "done", "position": list(self.scanner.position)})
+
+    def _send_new(self, ident: bytes, log: ScanLog, sent_fb: int, sent_reads: int) -> tuple[int, int]:
+        fb = log.feedback
+        if len(fb) > sent_fb:
+            rows = np.column_stack([fb.t, fb.x, fb.y])[sent_fb:].tolist()
+            self._send(ident, {"type": "feedback", "rows": rows})
+            sent_fb = len(fb)
+        if len(log.reads) > sent_reads:
+            self._send(ident, {"type": "reads",
+                               "cols": _reads_to_json(log.reads.take(np.arange(sent_reads,
+                                                                               len(log.reads))))})
+            sent_reads = len(log.reads)
+        return sent_fb, sent_reads
+
+    def close(self) -> None:
+        """Stop serving (waiting for a serving thread to leave) and release the socket."""
+        self._stop.set()
+        self._idle.wait(timeout=5)
+        self.sock.close(0)
+        if self.auth is not None:
+            self.auth.stop()
+        self.ctx.term()
+
+
+class EdgeScanner:
+    """The server's Scanner: asks an edge agent over ZeroMQ to scan, and streams the result back.
+
+    Args:
+        endpoint: the edge's ``tcp://host:port``.
+        keys: CurveZMQ key folder (``client.key_secret`` and ``server.key``), needed
+            for a non-loopback edge.
+        timeout_s: silence after which the edge is given up.
+        record: folder that receives every feedback row and read as it arrives.
+    """
+
+    def __init__(self, endpoint: str, *, keys: str | Path | None = None,
+                 timeout_s: float = TIMEOUT_S, record: str | Path | None = None) -> None:
+        zmq = _zmq()
+        self.endpoint = endpoint
+        self.timeout_s = timeout_s
+        self.keys = keys
+        self.ctx = zmq.Context()
+        self.sock = self.ctx.socket(zmq.DEALER)
+        self.sock.setsockopt(zmq.LINGER, 0)
+        if keys is not None:
+            import zmq.auth
+
+            keys = Path(keys)
+            pub, sec = zmq.auth.load_certificate(keys / "client.key_secret")
+            server_pub, _ = zmq.auth.load_certificate(keys / "server.key")
+            self.sock.curve_publickey, self.sock.curve_secretkey = pub, sec
+            self.sock.curve_serverkey = server_pub
+        self.sock.connect(endpoint)
+        self.record = Path(record) if record is not None else None
+        try:
+            hello = self._request({"type": "hello"})
+        except LinkError:
+            self.close()
+            raise
+        self.track_bounds = hello.get("track", {})
+        self._position = tuple(hello["position"])
+
+    @property
+    def position(self) -> tuple[float, float]:
+        """Antenna (x, y) [m] as the edge last reported it."""
+        return self._position  # type: ignore[return-value]
+
+    def _silent(self) -> LinkError:
+        return LinkError(
+            f"edge {self.endpoint} silent for {self.timeout_s:g} s: it stopped, the network is "
+            "down, or CurveZMQ authentication failed (an edge with keys drops a client whose "
+            "key is not in its authorized/ folder without a word)")
+
+    def _recv(self) -> dict[str, Any]:
+        if not self.sock.poll(int(self.timeout_s * 1000)):
+            raise self._silent()
+        msg = json.loads(self.sock.recv())
+        if msg.get("v") != PROTOCOL_VERSION:
+            raise LinkError(f"edge {self.endpoint} speaks protocol {msg.get('v')}, "
+                            f"this server {PROTOCOL_VERSION}")
+        return msg
+
+    def _request(self, msg: dict[str, Any]) -> dict[str, Any]:
+        self.sock.send(json.dumps({"v": PROTOCOL_VERSION, **msg}).encode())
+        reply = self._recv()
+        if reply.get("type") == "error":
+            raise LinkError(f"edge {self.endpoint}: {reply['message']}")
+        return reply
+
+    def scan(self, trajectory: Sequence[Move]) -> ScanLog:
+        """Scan on the edge; on a lost link raise LinkError after saving what arrived."""
+        from rlsar.devices.scanner import ScanAborted, _Appender
+        from rlsar.records import FEEDBACK_COLUMNS, READ_COLUMNS
+
+        self.sock.send(json.dumps({"v": PROTOCOL_VERSION, "type": "scan",
+                                   "trajectory": trajectory_to_list(trajectory)}).encode())
+        rows: list[list[float]] = []
+        parts: list[Reads] = []
+        fb_out = rd_out = None
+        if self.record is not None:
+            fb_out = _Appender(self.record / "feedback.csv", FEEDBACK_COLUMNS)
+            rd_out = _Appender(self.record / "measurements.csv", (*READ_COLUMNS, "antenna"))
+
+        def log() -> ScanLog:
+            fb = np.array(rows, dtype=np.float64).reshape(-1, 3)
+            return ScanLog(Feedback(fb[:, 0], fb[:, 1], fb[:, 2]), Reads.concat(parts))
+
+        try:
+            while True:
+                try:
+                    msg = self._recv()
+                except LinkError as exc:
+                    raise ScanAborted(str(exc), log()) from None
+                kind = msg.get("type")
+                if kind == "feedback":
+                    rows += msg["rows"]
+                    if fb_out is not None:
+                        fb_out.rows([[repr(v) for v in r] for r in msg["rows"]])
+                elif kind == "reads":
+                    reads = _reads_from_json(msg["cols"])
+                    parts.append(reads)
+                    if rd_out is not None:
+                        c = msg["cols"]
+                        rd_out.rows([[repr(c["t"][i]), c["epc"][i], repr(c["rssi_dbm"][i]),
+                                      repr(c["phase_rad"][i]), repr(c["frequency_hz"][i]),
+                                      c["antenna"][i]] for i in range(len(c["t"]))])
+                elif kind == "done":
+                    self._position = tuple(msg["position"])
+                    return log()
+                elif kind == "error":
+                    raise ScanAborted(f"edge: {msg['message']}", log())
+        finally:
+            for out in (fb_out, rd_out):
+                if out is not None:
+                    out.close()
+
+    def close(self) -> None:
+        """Close the link."""
+        self.sock.close(0)
+        self.ctx.term()

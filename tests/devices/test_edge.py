@@ -1,0 +1,126 @@
+import json
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rlsar.devices.edge import EdgeAgent, EdgeScanner, make_keys
+from rlsar.errors import LinkError
+from rlsar.records import Scene, SceneTag, read_reads, write_scene
+
+FAST = """
+[track]
+speed_mm_min = 6000
+[sim]
+read_rate_hz = 2000
+"""
+SCENE = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2)))
+
+
+def _port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cli(*args):
+    return [sys.executable, "-m", "rlsar.cli", *args]
+
+
+@pytest.fixture
+def setup(tmp_path):
+    (tmp_path / "fast.toml").write_text(FAST)
+    write_scene(SCENE, tmp_path / "scene.json")
+    return tmp_path
+
+
+def _start_edge(tmp, port, *extra):
+    proc = subprocess.Popen(
+        _cli("edge", "--track", "emulator?scale=10", "--reader", "sim", "--scene",
+             str(tmp / "scene.json"), "--config", str(tmp / "fast.toml"),
+             "--bind", f"tcp://127.0.0.1:{port}", *extra),
+        stderr=subprocess.PIPE, text=True)
+    line = proc.stderr.readline()
+    assert "serving" in line, line
+    return proc
+
+
+def test_run_against_an_edge_on_loopback_localizes(setup):
+    port = _port()
+    edge = _start_edge(setup, port)
+    try:
+        out = setup / "out.json"
+        proc = subprocess.run(
+            _cli("run", "--edge", f"tcp://127.0.0.1:{port}", "--scene", str(setup / "scene.json"),
+                 "--config", str(setup / "fast.toml"), "--max-steps", "2", "--planner", "spiral",
+                 "--record", str(setup / "rec"), "--json", str(out), "--no-db"),
+            capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        data = json.loads(out.read_text())
+        assert data["steps"] <= 2 and data["total_distance_m"] > 6.0
+        for tag in data["tags"]:
+            assert tag["error_m"] is not None and tag["error_m"] < 0.35, tag
+        assert len(read_reads(setup / "rec" / "measurements.csv")) > 1000
+    finally:
+        edge.kill()
+        edge.wait()
+        edge.stderr.close()
+
+
+def test_killing_the_edge_mid_scan_ends_run_with_one_line_and_reads_on_disk(setup):
+    port = _port()
+    edge = _start_edge(setup, port)
+    run = subprocess.Popen(
+        _cli("run", "--edge", f"tcp://127.0.0.1:{port}", "--scene", str(setup / "scene.json"),
+             "--config", str(setup / "fast.toml"), "--timeout", "2", "--record",
+             str(setup / "rec"), "--json", str(setup / "never.json"), "--no-db"),
+        stderr=subprocess.PIPE, text=True)
+    time.sleep(3.0)  # inside tau_init (about 6 s)
+    edge.kill()
+    edge.wait()
+    edge.stderr.close()
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 2
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("rlsar: error")]
+    assert len(lines) == 1 and "silent" in lines[0] and "Traceback" not in err
+    assert len(read_reads(setup / "rec" / "measurements.csv")) > 0
+    assert not (setup / "never.json").exists()
+
+
+class _Still:
+    position = (0.5, 0.5)
+
+    def scan(self, moves):  # pragma: no cover - never reached by a refused client
+        raise AssertionError
+
+
+def test_a_client_without_the_right_curve_key_is_refused(tmp_path):
+    keys = tmp_path / "keys"
+    make_keys(keys)
+    port = _port()
+    agent = EdgeAgent(_Still(), f"tcp://127.0.0.1:{port}", keys=keys)
+    import threading
+
+    thread = threading.Thread(target=agent.serve, daemon=True)
+    thread.start()
+    try:
+        good = EdgeScanner(f"tcp://127.0.0.1:{port}", keys=keys, timeout_s=3)
+        assert good.position == (0.5, 0.5)
+        good.close()
+        stranger_keys = tmp_path / "stranger"
+        make_keys(stranger_keys)
+        import shutil
+
+        shutil.copy(keys / "server.key", stranger_keys / "server.key")  # knows the edge, not known
+        for k in (stranger_keys, None):
+            with pytest.raises(LinkError, match="authentication"):
+                EdgeScanner(f"tcp://127.0.0.1:{port}", keys=k, timeout_s=1)
+    finally:
+        agent.close()
+
+
+def test_binding_beyond_loopback_needs_keys():
+    with pytest.raises(LinkError, match="needs CurveZMQ keys"):
+        EdgeAgent(_Still(), "tcp://0.0.0.0:5599")
