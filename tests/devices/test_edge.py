@@ -124,3 +124,23 @@ def test_a_client_without_the_right_curve_key_is_refused(tmp_path):
 def test_binding_beyond_loopback_needs_keys():
     with pytest.raises(LinkError, match="needs CurveZMQ keys"):
         EdgeAgent(_Still(), "tcp://0.0.0.0:5599")
+
+
+def test_run_with_local_devices_then_replay_the_recording(setup):
+    out, rec = setup / "local.json", setup / "rec"
+    proc = subprocess.run(
+        _cli("run", "--track", "emulator?scale=10", "--reader", "sim", "--scene",
+             str(setup / "scene.json"), "--config", str(setup / "fast.toml"), "--max-steps", "1",
+             "--record", str(rec), "--json", str(out), "--no-db"),
+        capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    live = {t["epc"]: t for t in json.loads(out.read_text())["tags"]}
+    replayed = setup / "replay.json"
+    proc = subprocess.run(_cli("replay", str(rec), "--config", str(setup / "fast.toml"),
+                               "--targets", "A1,B2", "--json", str(replayed), "--no-db"),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    again = {t["epc"]: t for t in json.loads(replayed.read_text())["tags"]}
+    for epc in ("A1", "B2"):
+        assert again[epc]["x"] is not None
+        assert abs(again[epc]["x"] - live[epc]["truth"]["x"]) < 0.3
