@@ -104,29 +104,32 @@ def localize(measurements: Path, feedback: Path, config_path: Path | None,
              targets: str | None, json_out: str, twin_path: Path | None, twin_live: bool,
              cloud_path: Path | None, camera: bool, no_db: bool, db_path: Path | None) -> None:
     """Localize every target tag in recorded logs (thesis §3.2)."""
-    from rlsar.sar.localizer import Localizer
-    from rlsar.session import StepEvent
-
     settings = load_settings(config_path)
     target_list = _targets(targets)
     log = ScanLog(read_feedback(feedback), read_reads(measurements))
     outputs = _Outputs(settings, None, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
                        no_db=no_db, command="localize", source=str(measurements),
                        cloud_path=cloud_path, camera=camera)
-    localizer = Localizer(settings, target_list)
+    _localize_offline(log, settings, target_list, outputs, json_out)
+
+
+def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -> None:  # noqa: ANN001
+    """One localization of a whole recorded log, shown to the twin and the inventory as one scan."""
+    import numpy as np
+
+    from rlsar.sar.localizer import Localizer
+    from rlsar.session import StepEvent
+
+    localizer = Localizer(settings, targets)
     estimates = localizer.update(log)
     path = tuple(zip(log.feedback.x.tolist(), log.feedback.y.tolist(), strict=True))
-    length = float(sum(((a[0] - b[0]) ** 2 + (a[1] - b[1]) ** 2) ** 0.5
-                       for a, b in zip(path, path[1:], strict=False)))
+    length = float(np.hypot(np.diff(log.feedback.x), np.diff(log.feedback.y)).sum())
     event = StepEvent(0, (), path, log, tuple(estimates), length, length)
     for listener in outputs.listeners:
         listener(event)
     outputs.finish(estimates)
-    result = {
-        "tags": [e.to_json() for e in estimates],
-        "unplaced_reads": localizer.unplaced_reads,
-    }
-    write_json(result, json_out)
+    write_json({"tags": [e.to_json() for e in estimates],
+                "unplaced_reads": localizer.unplaced_reads}, json_out)
     if json_out != "-":
         done = sum(e.converged for e in estimates)
         click.echo(f"localized {len(estimates)} tags ({done} converged), "
@@ -284,8 +287,6 @@ def replay(directory: Path, config_path: str, targets: str | None, json_out: str
            no_db: bool, db_path: Path | None) -> None:
     """Re-localize a recorded session (a --record folder) offline."""
     from rlsar.records import read_scan_dir, read_scene
-    from rlsar.sar.localizer import Localizer
-    from rlsar.session import StepEvent
 
     settings = load_settings(config_path)
     log = read_scan_dir(directory)
@@ -294,15 +295,7 @@ def replay(directory: Path, config_path: str, targets: str | None, json_out: str
     outputs = _Outputs(settings, scene, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
                        no_db=no_db, command="replay", source=str(directory),
                        cloud_path=cloud_path, camera=camera)
-    localizer = Localizer(settings, target_list)
-    estimates = localizer.update(log)
-    path = tuple(zip(log.feedback.x.tolist(), log.feedback.y.tolist(), strict=True))
-    event = StepEvent(0, (), path, log, tuple(estimates), 0.0, 0.0)
-    for listener in outputs.listeners:
-        listener(event)
-    outputs.finish(estimates)
-    write_json({"tags": [e.to_json() for e in estimates],
-                "unplaced_reads": localizer.unplaced_reads}, json_out)
+    _localize_offline(log, settings, target_list, outputs, json_out)
 
 
 @cli.command()

@@ -533,6 +533,53 @@ def write_scene(scene: Scene, path: str | Path) -> None:
 # ------------------------------------------------------------------------ directory
 
 
+class LogAppender:
+    """Appends feedback rows and reads to ``feedback.csv`` and ``measurements.csv`` as they come.
+
+    Each call writes and flushes at once, so a crash loses nothing already
+    received; the files are the SPEC.md formats and read back with
+    :func:`read_scan_dir`.
+    """
+
+    def __init__(self, directory: str | Path) -> None:
+        import csv
+
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        self._files = []
+        self._writers = []
+        for name, header in (("feedback.csv", FEEDBACK_COLUMNS),
+                             ("measurements.csv", (*READ_COLUMNS, "antenna"))):
+            path = directory / name
+            new = not path.exists() or path.stat().st_size == 0
+            fh = path.open("a", newline="")
+            writer = csv.writer(fh)
+            if new:
+                writer.writerow(header)
+                fh.flush()
+            self._files.append(fh)
+            self._writers.append(writer)
+
+    def feedback(self, rows: Sequence[Sequence[float]]) -> None:
+        """Append (t, x, y) rows."""
+        self._writers[0].writerows([[repr(float(v)) for v in r] for r in rows])
+        self._files[0].flush()
+
+    def reads(self, reads: Reads) -> None:
+        """Append a batch of reads."""
+        self._writers[1].writerows(
+            [repr(float(t)), str(e), repr(float(s)), repr(float(p)), repr(float(f)), int(a)]
+            for t, e, s, p, f, a in zip(reads.t, reads.epc, reads.rssi_dbm, reads.phase_rad,
+                                        reads.frequency_hz, reads.antenna, strict=True))
+        self._files[1].flush()
+
+    def close(self) -> None:
+        """Close both files."""
+        for fh in self._files:
+            fh.close()
+
+
+
 def write_scan_dir(
     directory: str | Path,
     log: ScanLog,

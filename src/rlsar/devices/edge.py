@@ -31,7 +31,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from rlsar.errors import LinkError, RlsarError
-from rlsar.records import Feedback, Move, Reads, ScanLog, trajectory_to_list
+from rlsar.records import Feedback, LogAppender, Move, Reads, ScanLog, trajectory_to_list
 
 PROTOCOL_VERSION = 1
 HEARTBEAT_S = 1.0  # [s] edge heartbeat while a scan runs
@@ -286,17 +286,13 @@ class EdgeScanner:
 
     def scan(self, trajectory: Sequence[Move]) -> ScanLog:
         """Scan on the edge; on a lost link raise LinkError after saving what arrived."""
-        from rlsar.devices.scanner import ScanAborted, _Appender
-        from rlsar.records import FEEDBACK_COLUMNS, READ_COLUMNS
+        from rlsar.devices.scanner import ScanAborted
 
         self.sock.send(json.dumps({"v": PROTOCOL_VERSION, "type": "scan",
                                    "trajectory": trajectory_to_list(trajectory)}).encode())
         rows: list[list[float]] = []
         parts: list[Reads] = []
-        fb_out = rd_out = None
-        if self.record is not None:
-            fb_out = _Appender(self.record / "feedback.csv", FEEDBACK_COLUMNS)
-            rd_out = _Appender(self.record / "measurements.csv", (*READ_COLUMNS, "antenna"))
+        out = LogAppender(self.record) if self.record is not None else None
 
         def log() -> ScanLog:
             fb = np.array(rows, dtype=np.float64).reshape(-1, 3)
@@ -311,25 +307,21 @@ class EdgeScanner:
                 kind = msg.get("type")
                 if kind == "feedback":
                     rows += msg["rows"]
-                    if fb_out is not None:
-                        fb_out.rows([[repr(v) for v in r] for r in msg["rows"]])
+                    if out is not None:
+                        out.feedback(msg["rows"])
                 elif kind == "reads":
                     reads = _reads_from_json(msg["cols"])
                     parts.append(reads)
-                    if rd_out is not None:
-                        c = msg["cols"]
-                        rd_out.rows([[repr(c["t"][i]), c["epc"][i], repr(c["rssi_dbm"][i]),
-                                      repr(c["phase_rad"][i]), repr(c["frequency_hz"][i]),
-                                      c["antenna"][i]] for i in range(len(c["t"]))])
+                    if out is not None:
+                        out.reads(reads)
                 elif kind == "done":
                     self._position = tuple(msg["position"])
                     return log()
                 elif kind == "error":
                     raise ScanAborted(f"edge: {msg['message']}", log())
         finally:
-            for out in (fb_out, rd_out):
-                if out is not None:
-                    out.close()
+            if out is not None:
+                out.close()
 
     def close(self) -> None:
         """Close the link."""

@@ -9,7 +9,6 @@ carries the partial log.
 
 from __future__ import annotations
 
-import csv
 import threading
 from collections.abc import Sequence
 from pathlib import Path
@@ -19,7 +18,7 @@ import numpy as np
 from rlsar.devices.grbl import GrblTrack
 from rlsar.devices.readers import Reader
 from rlsar.errors import RlsarError, TrackError
-from rlsar.records import FEEDBACK_COLUMNS, READ_COLUMNS, Feedback, Move, Reads, ScanLog
+from rlsar.records import Feedback, LogAppender, Move, Reads, ScanLog
 
 
 class ScanAborted(TrackError):
@@ -28,26 +27,6 @@ class ScanAborted(TrackError):
     def __init__(self, message: str, log: ScanLog) -> None:
         super().__init__(message)
         self.log = log
-
-
-class _Appender:
-    """Appends rows to a CSV file with its header, flushing every row."""
-
-    def __init__(self, path: Path, header: Sequence[str]) -> None:
-        new = not path.exists() or path.stat().st_size == 0
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.fh = path.open("a", newline="")
-        self.writer = csv.writer(self.fh)
-        if new:
-            self.writer.writerow(header)
-            self.fh.flush()
-
-    def rows(self, rows: list[list]) -> None:
-        self.writer.writerows(rows)
-        self.fh.flush()
-
-    def close(self) -> None:
-        self.fh.close()
 
 
 class HardwareScanner:
@@ -88,25 +67,21 @@ class HardwareScanner:
         with self._lock:
             self._fb_rows, self._read_parts = fb_rows, read_parts
         reading = threading.Event()
-        fb_out = read_out = None
-        if self.record is not None:
-            fb_out = _Appender(self.record / "feedback.csv", FEEDBACK_COLUMNS)
-            read_out = _Appender(self.record / "measurements.csv", (*READ_COLUMNS, "antenna"))
+        out = LogAppender(self.record) if self.record is not None else None
 
         def on_reads(reads: Reads) -> None:
             if not reading.is_set() or not len(reads):
                 return
             with self._lock:
                 read_parts.append(reads)
-                if read_out is not None:
-                    read_out.rows([[repr(float(r.t)), str(r.e), repr(float(r.s)), repr(float(r.p)),
-                                    repr(float(r.f)), int(r.a)] for r in _rows(reads)])
+                if out is not None:
+                    out.reads(reads)
 
         def on_feedback(t: float, x: float, y: float) -> None:
             with self._lock:
                 fb_rows.append((t, x, y))
-                if fb_out is not None:
-                    fb_out.rows([[repr(t), repr(x), repr(y)]])
+                if out is not None:
+                    out.feedback([(t, x, y)])
             observe = getattr(self.reader, "observe", None)
             if observe is not None:
                 observe(t, x, y)
@@ -131,19 +106,6 @@ class HardwareScanner:
             raise ScanAborted(f"scan stopped: {exc}", log()) from None
         finally:
             self.reader.stop()
-            for out in (fb_out, read_out):
-                if out is not None:
-                    out.close()
+            if out is not None:
+                out.close()
         return log()
-
-
-class _Row:
-    __slots__ = ("a", "e", "f", "p", "s", "t")
-
-
-def _rows(reads: Reads):  # noqa: ANN202
-    for i in range(len(reads)):
-        r = _Row()
-        r.t, r.e, r.s = reads.t[i], reads.epc[i], reads.rssi_dbm[i]
-        r.p, r.f, r.a = reads.phase_rad[i], reads.frequency_hz[i], reads.antenna[i]
-        yield r
