@@ -9,7 +9,9 @@ PIP := $(PY) -m pip
 $(VENV)/.installed: pyproject.toml
 	python3 -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
-	$(PIP) install -q -e ".[test,camera]"
+	# torch first and pinned: the CPU build on this disk; stable-baselines3 would pull a CUDA one
+	$(PIP) install -q "torch==2.13.0"
+	$(PIP) install -q -e ".[test,camera,rl]"
 	touch $@
 
 demo: $(VENV)/.installed

@@ -1,0 +1,108 @@
+"""The Gymnasium environment ``rlsar/Scan-v0`` over the simulator and the session loop (§3.3).
+
+Each episode draws a scene from the random scene generator (or uses a fixed
+scene), scans τ_init, and then each step flies the straight scan to the
+action's setpoint through the same :class:`~rlsar.session.Session` that
+runs in production. Observation: eq. 3.14 (:mod:`rlsar.planning.observation`).
+
+Reward per step (eq. 3.15–3.16 with α = 1/180, β = 1): −α times the length
+of the step's scan (so an episode's return carries −α × total distance) plus
+β·min(−(1 − Δ/0.5 m), 0), which penalises scans shorter than 0.5 m; then
++``SUCCESS_REWARD`` (1) when every tag is localized (``terminated``) or
+``LIMIT_PENALTY`` (−1) when the step limit is reached first (``truncated``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rlsar.config import Settings, load_settings
+from rlsar.planning.observation import (
+    N_TAGS,
+    action_to_setpoint,
+    build_observation,
+    observation_size,
+)
+from rlsar.records import Scene
+from rlsar.session import Session
+from rlsar.sim.scanner import SimScanner
+from rlsar.sim.scene import random_scene, settings_for_scene
+
+ALPHA = 1.0 / 180.0  # thesis footnote 6
+BETA = 1.0
+MIN_SCAN_M = 0.5  # [m] eq. 3.16
+SUCCESS_REWARD = 1.0
+LIMIT_PENALTY = -1.0
+
+
+def scan_penalty(length_m: float) -> float:
+    """ac_penalty of eq. 3.16: −(1 − Δ/0.5) for scans shorter than 0.5 m, else 0."""
+    return min(-(1.0 - length_m / MIN_SCAN_M), 0.0)
+
+
+class ScanEnv(gym.Env):
+    """Choose the next setpoint; the simulated session scans there (thesis §3.3).
+
+    Args:
+        scene: a fixed scene; ``None`` draws a random one every episode.
+        n_tags: tags of a drawn scene.
+        hidden_share: share of hidden tags of a drawn scene.
+        settings: run settings (default: the packaged ``calibrated`` configuration).
+        max_steps: planner steps per episode.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, scene: Scene | None = None, *, n_tags: int = 15,
+                 hidden_share: float = 4 / 15, settings: Settings | None = None,
+                 max_steps: int = 20) -> None:
+        super().__init__()
+        self.fixed_scene = scene
+        self.n_tags = n_tags
+        self.hidden_share = hidden_share
+        self.base_settings = settings or load_settings("calibrated")
+        self.max_steps = max_steps
+        self.observation_space = gym.spaces.Box(-1.0, 1.0, (observation_size(N_TAGS),),
+                                                dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self.session: Session | None = None
+
+    def _obs(self) -> np.ndarray:
+        s = self.session
+        assert s is not None
+        return build_observation(s.estimates, s.scanner.position, s.distance_m, s.settings)
+
+    def reset(self, *, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Draw a scene, scan τ_init, and return the first observation."""
+        super().reset(seed=seed)
+        rng = self.np_random
+        scene = self.fixed_scene or random_scene(self.n_tags, rng=rng,
+                                                 hidden_share=self.hidden_share)
+        settings = settings_for_scene(self.base_settings, scene)
+        scanner = SimScanner(scene, settings, rng=rng)
+        self.session = Session(scanner, settings, targets=scene.epcs, max_steps=self.max_steps,
+                               keep_events=False)
+        self.session.begin()
+        return self._obs(), {"distance_m": self.session.distance_m}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Scan to the action's setpoint; reward by eq. 3.15–3.16 plus the terminal terms."""
+        s = self.session
+        assert s is not None, "call reset() first"
+        event = s.advance(action_to_setpoint(action, s.settings))
+        reward = -ALPHA * event.step_distance_m + BETA * scan_penalty(event.step_distance_m)
+        terminated = s.all_converged
+        truncated = not terminated and s.steps >= self.max_steps
+        if terminated:
+            reward += SUCCESS_REWARD
+        elif truncated:
+            reward += LIMIT_PENALTY
+        info = {"distance_m": s.distance_m, "converged": event.converged}
+        return self._obs(), float(reward), terminated, truncated, info
+
+
+gym.register(id="rlsar/Scan-v0", entry_point="rlsar.planning.env:ScanEnv")

@@ -1,0 +1,80 @@
+import warnings
+
+import numpy as np
+import pytest
+
+from rlsar.config import Settings
+from rlsar.planning.env import ScanEnv, scan_penalty
+from rlsar.planning.observation import action_to_setpoint, build_observation
+from rlsar.records import Scene, SceneTag
+from rlsar.sar.localizer import TagEstimate
+
+TINY = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2, los=False)))
+
+
+def _est(epc, pos, interval=(0.3, 0.6, 0.4), converged=False):
+    return TagEstimate(epc, pos, interval, 0.05, converged, 10, 10)
+
+
+def test_observation_of_a_hand_built_state():
+    s = Settings()
+    estimates = [
+        _est("far", (2.9, 1.9, 0.5)),
+        _est("near", (1.5, 1.0, 0.5), interval=(0.3, 0.4, 0.4)),
+        _est("done", (1.0, 1.0, 0.5), converged=True),
+        _est("lost", None, interval=(np.inf, np.inf, np.inf)),
+    ]
+    obs = build_observation(estimates, (1.5, 0.5), 36.0, s, n_tags=5)
+    expected = np.array([
+        0.0, 0.0, 0.1, 0.2, 0.0,           # near: x 1.5 -> 0, y 1.0 -> 0, cx 0.3/3, cy 0.4/2
+        14 / 15, 0.9, 0.1, 0.3, 0.0,       # far
+        0.0, 0.0, 1.0, 1.0, 0.0,           # never located: centre, widest interval
+        0.0, -0.5, 0.0, 0.0, 1.0,          # padding: at the antenna, localized
+        0.0, -0.5, 0.0, 0.0, 1.0,
+        0.2, 0.0, -0.5,                    # s_total 36/180, antenna (1.5, 0.5)
+    ], dtype=np.float32)
+    np.testing.assert_allclose(obs, expected, atol=1e-6)
+    assert action_to_setpoint(np.array([-1.0, 1.0]), s) == (0.0, 2.0)
+
+
+def test_scan_penalty_of_eq_3_16():
+    assert scan_penalty(0.0) == -1.0 and scan_penalty(0.25) == -0.5 and scan_penalty(2.0) == 0.0
+
+
+def test_gymnasium_and_sb3_checkers_pass_without_warnings():
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(ScanEnv(TINY, max_steps=2), skip_render_check=True)
+        sb3 = pytest.importorskip("stable_baselines3.common.env_checker")
+        sb3.check_env(ScanEnv(TINY, max_steps=2), warn=True)
+
+
+def test_a_seeded_rollout_is_identical_twice():
+    def rollout(seed):
+        env = ScanEnv(n_tags=6, max_steps=3)
+        obs, _ = env.reset(seed=seed)
+        trace = [obs]
+        rng = np.random.default_rng(0)
+        for _ in range(3):
+            obs, reward, term, trunc, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+            trace += [obs, np.array([reward])]
+            if term or trunc:
+                break
+        return np.concatenate(trace)
+
+    np.testing.assert_array_equal(rollout(3), rollout(3))
+    assert not np.array_equal(rollout(3), rollout(4))
+
+
+def test_registered_id_makes_the_env():
+    import gymnasium as gym
+
+    import rlsar.planning.env  # noqa: F401 - registers rlsar/Scan-v0
+
+    env = gym.make("rlsar/Scan-v0", scene=TINY, max_steps=1)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (28,)
+    _, _, term, trunc, _ = env.step(np.zeros(2, dtype=np.float32))
+    assert term or trunc
