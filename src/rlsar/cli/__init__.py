@@ -1,0 +1,42 @@
+"""The ``rlsar`` command (SPEC.md "Commands").
+
+Every expected failure becomes one line on standard error,
+``rlsar: error: <what and where>``, and exit status 2; nothing is half-written.
+Commands live by topic: :mod:`.offline` (localize, replay), :mod:`.simulation`
+(simulate, evaluate, demo), :mod:`.hardware` (edge, run, keys) and
+:mod:`.inventory`.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import click
+
+from rlsar.cli import hardware, inventory, offline, simulation  # noqa: F401 - they register commands
+from rlsar.cli.common import EXIT_BAD_INPUT, cli, one_line
+from rlsar.errors import RlsarError
+
+__all__ = ["cli", "main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the CLI, turning expected errors into one line and status 2."""
+    try:
+        cli.main(args=argv, prog_name="rlsar", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code)
+    except click.ClickException as exc:
+        click.echo(f"rlsar: error: {one_line(exc.format_message())}", err=True)
+        return EXIT_BAD_INPUT
+    except click.exceptions.Abort:
+        click.echo("rlsar: aborted", err=True)
+        return 130
+    except RlsarError as exc:
+        click.echo(f"rlsar: error: {one_line(str(exc))}", err=True)
+        return EXIT_BAD_INPUT
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,7 @@
+"""``python -m rlsar.cli``."""
+
+import sys
+
+from rlsar.cli import main
+
+sys.exit(main())

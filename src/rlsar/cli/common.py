@@ -1,0 +1,97 @@
+"""The ``rlsar`` command group and what its commands share: outputs, progress, targets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+EXIT_BAD_INPUT = 2
+
+
+def output_options(fn):  # noqa: ANN001, ANN202 - a click decorator
+    """--twin, --twin-live and --db, shared by every session command."""
+    fn = click.option("--db", "db_path", type=click.Path(path_type=Path),
+                      help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")(fn)
+    fn = click.option("--no-db", is_flag=True, help="do not write the inventory")(fn)
+    fn = click.option("--camera", is_flag=True,
+                      help="build the twin's cloud from a RealSense camera (extra: camera)")(fn)
+    fn = click.option("--cloud", "cloud_path", type=click.Path(path_type=Path),
+                      help="the store's point cloud for the twin, a PLY file")(fn)
+    fn = click.option("--twin-live", is_flag=True, help="stream the twin to a web viewer")(fn)
+    fn = click.option("--twin", "twin_path", type=click.Path(path_type=Path),
+                      help="save the digital twin as a rerun .rrd file")(fn)
+    return fn
+
+
+class SessionOutputs:
+    """The twin and the inventory of one session command, as listeners."""
+
+    def __init__(self, settings, scene, *, twin_path, twin_live, db_path, no_db,  # noqa: ANN001
+                 command: str, planner: str | None = None, source: str | None = None,
+                 cloud_path: Path | None = None, camera: bool = False) -> None:
+        self.listeners: list = []
+        self.twin = None
+        self.inventory = None
+        self.run_id = None
+        if twin_path is not None or twin_live:
+            from rlsar.twin import Twin, read_ply
+
+            cloud = read_ply(cloud_path) if cloud_path is not None else None
+            accumulator = None
+            if camera:
+                from rlsar.devices.camera import CloudAccumulator
+
+                accumulator = CloudAccumulator(settings.camera, settings.track.antenna_z)
+            self.twin = Twin(settings, scene, path=twin_path, live=twin_live, cloud=cloud,
+                             camera=accumulator, name=f"rlsar {command}")
+            self.listeners.append(self.twin)
+        if not no_db:
+            from rlsar.config import settings_to_dict
+            from rlsar.inventory import Inventory, InventoryRecorder
+
+            self.inventory = Inventory(db_path)
+            self.run_id = self.inventory.start_run(command, planner=planner, source=source,
+                                                   settings=settings_to_dict(settings))
+            self.listeners.append(InventoryRecorder(self.inventory, self.run_id))
+
+    def finish(self, estimates, distance_m=None, all_converged=None) -> list[str]:  # noqa: ANN001
+        """Close the run in the inventory and the twin; returns the EPCs flagged as moved."""
+        moved: list[str] = []
+        if self.inventory is not None:
+            moved = self.inventory.finish_run(self.run_id, estimates, total_distance_m=distance_m,
+                                              all_converged=all_converged)
+            self.inventory.close()
+        if self.twin is not None:
+            self.twin.close()
+        return moved
+
+
+def parse_targets(value: str | None) -> list[str] | None:
+    """The EPCs of a ``--targets`` list (``None`` when not given)."""
+    if value is None:
+        return None
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    if not items:
+        raise click.BadParameter("give at least one EPC", param_hint="--targets")
+    return items
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(package_name="rlsar")
+def cli() -> None:
+    """rlsar: autonomous SAR localization of passive UHF RFID tags."""
+
+
+def one_line(text: str) -> str:
+    """A message squeezed onto one line."""
+    return " ".join(text.split())
+
+
+def echo_progress(event) -> None:  # noqa: ANN001 - a StepEvent
+    """Print one progress line per scan on standard error."""
+    from rlsar.experiments.episode import progress_line
+
+    click.echo(progress_line(event.step, event.distance_m, event.estimates), err=True)
+
+

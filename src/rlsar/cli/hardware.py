@@ -1,0 +1,164 @@
+"""Hardware commands: the edge agent, the closed loop on a real track, CurveZMQ keys."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from rlsar.cli.common import SessionOutputs, cli, echo_progress, output_options, parse_targets
+from rlsar.config import load_settings
+from rlsar.records import write_json
+
+
+def _open_track(url: str, settings):  # noqa: ANN001, ANN202
+    """A connected GrblTrack; ``emulator[?scale=N]`` starts the built-in grbl emulator."""
+    from urllib.parse import parse_qs, urlparse
+
+    from rlsar.devices.grbl import GrblTrack
+
+    emulator = None
+    if url.startswith("emulator"):
+        from rlsar.devices.grbl_emulator import GrblEmulator
+
+        scale = float(parse_qs(urlparse(url).query).get("scale", ["1"])[0])
+        emulator = GrblEmulator(time_scale=scale).start()
+        url = emulator.port_url
+    track = GrblTrack(url, settings.track)
+    track.connect()
+    return track, emulator
+
+
+def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,  # noqa: ANN001
+                   record: Path | None):  # noqa: ANN202
+    import numpy as np
+
+    from rlsar.devices.readers import open_reader
+    from rlsar.devices.scanner import HardwareScanner
+
+    reader = open_reader(reader_url, scene=scene, settings=settings,
+                         rng=np.random.default_rng(seed))
+    track, emulator = _open_track(track_url, settings)
+    return HardwareScanner(track, reader, record=record), track, emulator
+
+
+@cli.command()
+@click.option("--track", "track_url", required=True,
+              help="grbl port: serial:///dev/ttyACM0?baud=115200, a pyserial URL, or emulator")
+@click.option("--reader", "reader_url", required=True, help="sim, tmr:///dev/…, or llrp://host")
+@click.option("--scene", "scene_path", help="scene for --reader sim")
+@click.option("--config", "config_path", default="calibrated", show_default=True)
+@click.option("--bind", default="tcp://127.0.0.1:5555", show_default=True)
+@click.option("--keys", "keys_dir", type=click.Path(path_type=Path),
+              help="CurveZMQ key folder (rlsar keys); required beyond loopback")
+@click.option("--record", type=click.Path(path_type=Path), help="folder for every row, on the edge")
+@click.option("--seed", default=0, type=int, help="seed of the sim reader")
+@click.option("--max-scans", type=int, help="exit after this many scans (tests)")
+def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: str, bind: str,
+         keys_dir: Path | None, record: Path | None, seed: int, max_scans: int | None) -> None:
+    """The edge agent: drives the track and the reader for a server over ZeroMQ."""
+    from rlsar.devices.edge import EdgeAgent
+    from rlsar.experiments.episode import load_scene
+    from rlsar.sim.scene import settings_for_scene
+
+    settings = load_settings(config_path)
+    scene = load_scene(scene_path) if scene_path else None
+    if scene is not None:
+        settings = settings_for_scene(settings, scene)
+    scanner, track, emulator = _local_scanner(track_url, reader_url, scene, settings, seed, record)
+    agent = EdgeAgent(scanner, bind, keys=keys_dir,
+                      track_bounds={"x": list(settings.track.x), "y": list(settings.track.y)})
+    click.echo(f"rlsar edge: serving on {bind}", err=True)
+    try:
+        agent.serve(max_requests=max_scans)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        agent.close()
+        track.close()
+        if emulator is not None:
+            emulator.stop()
+
+
+@cli.command()
+@click.option("--edge", "edge_url", help="the edge agent, tcp://HOST:5555")
+@click.option("--keys", "keys_dir", type=click.Path(path_type=Path), help="CurveZMQ key folder")
+@click.option("--track", "track_url", help="a local grbl port (instead of --edge)")
+@click.option("--reader", "reader_url", help="a local reader (with --track)")
+@click.option("--scene", "scene_path", help="scene: the sim reader's tags, and truth for errors")
+@click.option("--planner", default="greedy", show_default=True)
+@click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
+@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0))
+@click.option("--record", type=click.Path(path_type=Path), help="folder for every row, as it arrives")
+@click.option("--config", "config_path", default="calibrated", show_default=True)
+@click.option("--seed", default=0, type=int)
+@click.option("--timeout", "timeout_s", default=5.0, show_default=True, help="edge silence [s]")
+@click.option("--json", "json_out", required=True)
+@output_options
+def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
+        reader_url: str | None, scene_path: str | None, planner: str, targets: str | None,
+        max_steps: int, record: Path | None, config_path: str, seed: int, timeout_s: float,
+        json_out: str, twin_path: Path | None, twin_live: bool, cloud_path: Path | None,
+        camera: bool, no_db: bool, db_path: Path | None) -> None:
+    """The closed loop on real hardware, through an edge agent or with local devices."""
+    import numpy as np
+
+    from rlsar.experiments.episode import Episode, load_scene
+    from rlsar.planning.registry import make_planner
+    from rlsar.session import Session
+    from rlsar.sim.scene import settings_for_scene
+
+    if (edge_url is None) == (track_url is None):
+        raise click.UsageError("give either --edge or --track with --reader")
+    if track_url is not None and reader_url is None:
+        raise click.UsageError("--track needs --reader")
+    settings = load_settings(config_path)
+    scene = load_scene(scene_path) if scene_path else None
+    if scene is not None:
+        settings = settings_for_scene(settings, scene)
+    chosen = make_planner(planner)
+    target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
+    closers = []
+    if edge_url is not None:
+        from rlsar.devices.edge import EdgeScanner
+
+        scanner = EdgeScanner(edge_url, keys=keys_dir, timeout_s=timeout_s, record=record)
+        closers.append(scanner.close)
+    else:
+        scanner, track, emulator = _local_scanner(track_url, reader_url, scene, settings, seed,
+                                                  record)
+        closers.append(track.close)
+        if emulator is not None:
+            closers.append(emulator.stop)
+    outputs = SessionOutputs(settings, scene, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
+                       no_db=no_db, command="run", planner=planner, source=edge_url or track_url,
+                       cloud_path=cloud_path, camera=camera)
+    session = Session(scanner, settings, targets=target_list, max_steps=max_steps,
+                      listeners=[echo_progress, *outputs.listeners])
+    try:
+        result = session.run(chosen, rng=np.random.default_rng(seed))
+    finally:
+        outputs.finish(session.estimates, session.distance_m, session.all_converged)
+        for close in closers:
+            close()
+    if scene is not None:
+        data = Episode(planner, seed, scene, settings, result).to_json()
+    else:
+        data = {"planner": planner, "seed": seed, "steps": result.steps,
+                "total_distance_m": round(result.distance_m, 6),
+                "all_converged": result.all_converged,
+                "tags": [e.to_json() for e in result.estimates]}
+    write_json(data, json_out)
+
+
+@cli.command()
+@click.argument("directory", type=click.Path(path_type=Path))
+def keys(directory: Path) -> None:
+    """Create CurveZMQ keys for an edge and its server in DIRECTORY."""
+    from rlsar.devices.edge import make_keys
+
+    made = make_keys(directory)
+    click.echo(f"edge (server) secret: {made['server']}  — keep on the edge, with authorized/")
+    click.echo(f"client secret: {made['client']} and server.key — copy to the server")
+
+

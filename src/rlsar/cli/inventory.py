@@ -1,0 +1,73 @@
+"""The inventory commands: list, show, export."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+from rlsar.cli.common import cli
+
+
+@cli.group()
+def inventory() -> None:
+    """The inventory map: runs, tags and their estimates over time."""
+
+
+_DB_OPTION = click.option("--db", "db_path", type=click.Path(path_type=Path),
+                          help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")
+
+
+@inventory.command("list")
+@_DB_OPTION
+def inventory_list(db_path: Path | None) -> None:
+    """Every known tag, its latest converged position, and whether it moved."""
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(db_path)
+    click.echo(f"{'EPC':<26}{'x':>7}{'y':>7}{'z':>7}  {'moved':<6}converged at")
+    for t in inv.tags():
+        pos = ["-" if v is None else f"{v:.2f}" for v in (t.x, t.y, t.z)]
+        when = "-" if t.converged_at is None else time.strftime(
+            "%Y-%m-%d %H:%M:%S", time.localtime(t.converged_at))
+        click.echo(f"{t.epc:<26}{pos[0]:>7}{pos[1]:>7}{pos[2]:>7}  "
+                   f"{'MOVED' if t.moved else '':<6}{when}")
+    inv.close()
+
+
+@inventory.command("show")
+@click.argument("epc")
+@_DB_OPTION
+def inventory_show(epc: str, db_path: Path | None) -> None:
+    """The estimate history of one tag."""
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(db_path)
+    rows = inv.history(epc)
+    inv.close()
+    if not rows:
+        raise click.BadParameter(f"no tag {epc} in the inventory", param_hint="EPC")
+    click.echo(f"{'run':>4}{'step':>5}{'x':>7}{'y':>7}{'z':>7}{'cx':>6}{'cy':>6}{'cz':>6}"
+               f"{'dop':>8}{'reads':>8}  converged")
+    for r in rows:
+        f = ["-" if r[k] is None else f"{r[k]:.2f}" for k in ("x", "y", "z", "cx", "cy", "cz")]
+        dop = "-" if r["dop"] is None else f"{r['dop']:.3f}"
+        click.echo(f"{r['run_id']:>4}{r['step']:>5}{f[0]:>7}{f[1]:>7}{f[2]:>7}{f[3]:>6}{f[4]:>6}"
+                   f"{f[5]:>6}{dop:>8}{r['reads']:>8}  {'yes' if r['converged'] else 'no'}")
+
+
+@inventory.command("export")
+@click.option("--csv", "csv_out", required=True, help="CSV path, or - for stdout")
+@_DB_OPTION
+def inventory_export(csv_out: str, db_path: Path | None) -> None:
+    """Every stored estimate as CSV."""
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(db_path)
+    n = inv.export_csv(csv_out)
+    inv.close()
+    if csv_out != "-":
+        click.echo(f"wrote {n} estimates to {csv_out}", err=True)
+
+

@@ -1,0 +1,80 @@
+"""Offline commands: localize recorded logs, replay a recorded session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from rlsar.cli.common import SessionOutputs, cli, output_options, parse_targets
+from rlsar.config import load_settings
+from rlsar.records import ScanLog, read_feedback, read_reads, write_json
+
+
+@cli.command()
+@click.option("--measurements", "-m", required=True, type=click.Path(path_type=Path),
+              help="measurements table (CSV or Parquet)")
+@click.option("--feedback", "-f", required=True, type=click.Path(path_type=Path),
+              help="feedback table (CSV or Parquet)")
+@click.option("--config", "config_path", type=click.Path(path_type=Path), help="TOML settings")
+@click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
+@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@output_options
+def localize(measurements: Path, feedback: Path, config_path: Path | None,
+             targets: str | None, json_out: str, twin_path: Path | None, twin_live: bool,
+             cloud_path: Path | None, camera: bool, no_db: bool, db_path: Path | None) -> None:
+    """Localize every target tag in recorded logs (thesis §3.2)."""
+    settings = load_settings(config_path)
+    target_list = parse_targets(targets)
+    log = ScanLog(read_feedback(feedback), read_reads(measurements))
+    outputs = SessionOutputs(settings, None, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
+                       no_db=no_db, command="localize", source=str(measurements),
+                       cloud_path=cloud_path, camera=camera)
+    _localize_offline(log, settings, target_list, outputs, json_out)
+
+
+def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -> None:  # noqa: ANN001
+    """One localization of a whole recorded log, shown to the twin and the inventory as one scan."""
+    import numpy as np
+
+    from rlsar.sar.localizer import Localizer
+    from rlsar.session import StepEvent
+
+    localizer = Localizer(settings, targets)
+    estimates = localizer.update(log)
+    path = tuple(zip(log.feedback.x.tolist(), log.feedback.y.tolist(), strict=True))
+    length = float(np.hypot(np.diff(log.feedback.x), np.diff(log.feedback.y)).sum())
+    event = StepEvent(0, (), path, log, tuple(estimates), length, length)
+    for listener in outputs.listeners:
+        listener(event)
+    outputs.finish(estimates)
+    write_json({"tags": [e.to_json() for e in estimates],
+                "unplaced_reads": localizer.unplaced_reads}, json_out)
+    if json_out != "-":
+        done = sum(e.converged for e in estimates)
+        click.echo(f"localized {len(estimates)} tags ({done} converged), "
+                   f"{localizer.unplaced_reads} reads outside the feedback span", err=True)
+
+
+@cli.command()
+@click.argument("directory", type=click.Path(path_type=Path))
+@click.option("--config", "config_path", default="calibrated", show_default=True)
+@click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
+@click.option("--json", "json_out", required=True)
+@output_options
+def replay(directory: Path, config_path: str, targets: str | None, json_out: str,
+           twin_path: Path | None, twin_live: bool, cloud_path: Path | None, camera: bool,
+           no_db: bool, db_path: Path | None) -> None:
+    """Re-localize a recorded session (a --record folder) offline."""
+    from rlsar.records import read_scan_dir, read_scene
+
+    settings = load_settings(config_path)
+    log = read_scan_dir(directory)
+    scene = read_scene(directory / "scene.json") if (directory / "scene.json").exists() else None
+    target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
+    outputs = SessionOutputs(settings, scene, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
+                       no_db=no_db, command="replay", source=str(directory),
+                       cloud_path=cloud_path, camera=camera)
+    _localize_offline(log, settings, target_list, outputs, json_out)
+
+

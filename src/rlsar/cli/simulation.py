@@ -1,0 +1,141 @@
+"""Simulation commands: one episode, the evaluation, the demo."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from rlsar.cli.common import SessionOutputs, cli, echo_progress, output_options
+from rlsar.config import load_settings
+from rlsar.records import write_json
+
+
+@cli.command()
+@click.option("--scene", "scene_path", required=True,
+              help="scene.json, or a built-in scene name (store)")
+@click.option("--planner", default="spiral", show_default=True, help="planner name")
+@click.option("--seed", default=0, show_default=True, type=int, help="random seed")
+@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0),
+              help="planner steps after tau_init")
+@click.option("--record", type=click.Path(path_type=Path),
+              help="folder for measurements, feedback, trajectory and scene files")
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, thesis)")
+@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@click.option("--quiet", is_flag=True, help="no progress lines")
+@output_options
+def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: Path | None,
+             config_path: str, json_out: str, quiet: bool, twin_path: Path | None,
+             twin_live: bool, cloud_path: Path | None, camera: bool, no_db: bool,
+             db_path: Path | None) -> None:
+    """One closed-loop localization episode in the simulator (thesis §4.2)."""
+    from rlsar.experiments.episode import load_scene, run_episode
+    from rlsar.planning.registry import make_planner
+    from rlsar.sim.scene import check_scene_in_region, settings_for_scene
+
+    settings = load_settings(config_path)
+    scene = load_scene(scene_path)
+    make_planner(planner)  # an unknown name fails before anything runs
+    scene_settings = settings_for_scene(settings, scene)
+    check_scene_in_region(scene, scene_settings, str(scene_path))
+    outputs = SessionOutputs(scene_settings, scene, twin_path=twin_path, twin_live=twin_live,
+                       db_path=db_path, no_db=no_db, command="simulate", planner=planner,
+                       source=str(scene_path), cloud_path=cloud_path, camera=camera)
+    listeners = ([] if quiet else [echo_progress]) + outputs.listeners
+    episode = run_episode(scene, settings, planner, seed, max_steps=max_steps,
+                          listeners=listeners, record=record)
+    moved = outputs.finish(episode.result.estimates, episode.result.distance_m,
+                           episode.result.all_converged)
+    if moved and not quiet:
+        click.echo(f"moved since the last run: {', '.join(moved)}", err=True)
+    write_json(episode.to_json(), json_out)
+
+
+@cli.command()
+@click.option("--scene", "scene_path", default="store", show_default=True,
+              help="scene.json, or a built-in scene name (store)")
+@click.option("--planners", default="random,spiral", show_default=True,
+              help="comma-separated planner names")
+@click.option("--rounds", default=30, show_default=True, type=click.IntRange(min=1))
+@click.option("--seed", default=0, show_default=True, type=int, help="seed of the first round")
+@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0))
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, thesis)")
+@click.option("--workers", type=click.IntRange(min=1), help="processes (default: every core)")
+@click.option("--out", required=True, type=click.Path(path_type=Path),
+              help="folder for results.json, report.md and the figures")
+def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: int,
+             config_path: str, workers: int | None, out: Path) -> None:
+    """Evaluate planners over many simulated rounds (thesis chapters 5 and 6)."""
+    from rlsar.experiments.episode import load_scene
+    from rlsar.experiments.evaluate import evaluate as run_evaluation
+    from rlsar.experiments.report import table
+    from rlsar.planning.registry import make_planner
+
+    settings = load_settings(config_path)
+    scene = load_scene(scene_path)
+    names = [p.strip() for p in planners.split(",") if p.strip()]
+    if not names:
+        raise click.BadParameter("give at least one planner", param_hint="--planners")
+    for name in names:
+        make_planner(name)
+    with click.progressbar(length=1, label="rounds", file=sys.stderr) as bar:
+        def progress(done: int, total: int) -> None:
+            bar.length = total
+            bar.update(done - bar.pos)
+
+        data = run_evaluation(scene, settings, names, rounds, seed, out, max_steps=max_steps,
+                              workers=workers, progress=progress)
+    click.echo(table(data))
+    click.echo(f"wrote {out}/results.json, report.md and figures", err=True)
+
+
+@cli.command()
+@click.option("--out", default="out/demo", show_default=True, type=click.Path(path_type=Path),
+              help="folder for the results")
+@click.option("--planner", default="greedy", show_default=True, help="planner name")
+@click.option("--seed", default=1, show_default=True, type=int)
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, thesis)")
+def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
+    """Simulated end-to-end localization of the thesis store, with results in a folder."""
+    import numpy as np
+
+    from rlsar.experiments.episode import load_scene, run_episode
+    from rlsar.mapview import draw_map
+    from rlsar.sim.scene import settings_for_scene
+
+    settings = load_settings(config_path)
+    scene = load_scene("store")
+    click.echo(f"rlsar demo: thesis store scene, {len(scene.tags)} tags, planner {planner}, "
+               f"seed {seed}", err=True)
+    outputs = SessionOutputs(settings_for_scene(settings, scene), scene, twin_path=out / "twin.rrd",
+                       twin_live=False, db_path=out / "inventory.sqlite", no_db=False,
+                       command="demo", planner=planner, source="store")
+    episode = run_episode(scene, settings, planner, seed,
+                          listeners=[echo_progress, *outputs.listeners], record=out / "recording")
+    outputs.finish(episode.result.estimates, episode.result.distance_m,
+                   episode.result.all_converged)
+    result = episode.to_json()
+    write_json(result, out / "result.json")
+    flown = np.array([p for i, e in enumerate(episode.result.events)
+                      for p in (e.path if i == 0 else e.path[1:])])
+    draw_map(out / "map.png", episode.settings, episode.result.estimates, flown, scene,
+             title=f"thesis store, planner {planner}: {result['total_distance_m']:.1f} m")
+    click.echo("")
+    click.echo(f"{'EPC':<26}{'LoS':>5}{'x':>7}{'y':>7}{'z':>7}{'error':>8}  converged")
+    for t in result["tags"]:
+        err = "-" if t["error_m"] is None else f"{t['error_m']:.3f}"
+        pos = [("-" if t[k] is None else f"{t[k]:.2f}") for k in "xyz"]
+        click.echo(f"{t['epc']:<26}{'yes' if t['los'] else 'no':>5}{pos[0]:>7}{pos[1]:>7}"
+                   f"{pos[2]:>7}{err:>8}  {'yes' if t['converged'] else 'no'}")
+    errs = [t["error_m"] for t in result["tags"] if t["error_m"] is not None]
+    click.echo(f"\ndistance {result['total_distance_m']:.2f} m in {result['steps']} steps after "
+               f"tau_init; {sum(t['converged'] for t in result['tags'])}/{len(result['tags'])} "
+               f"converged; mean 3D error {sum(errs) / max(1, len(errs)):.3f} m")
+    click.echo(f"wrote {out}/result.json, map.png, twin.rrd (open with: rerun {out}/twin.rrd), "
+               f"inventory.sqlite and recording/")
+
+
