@@ -118,3 +118,38 @@ def test_llrp_tag_reports_convert_to_spec_units():
     assert reads.frequency_hz[0] == pytest.approx(903.75e6)
     assert reads.phase_rad[0] == pytest.approx(math.pi / 2) and reads.rssi_dbm[0] == -55.25
     assert reads.t[0] == pytest.approx(1700000000.5) and reads.antenna[0] == 2
+
+
+def test_llrp_driver_against_a_stand_in_sllurp(monkeypatch):
+    import sys
+
+    seen = {}
+
+    class Config:
+        def __init__(self, d):
+            seen["config"] = d
+
+    class Client:
+        def __init__(self, host, port, config):
+            seen["addr"] = (host, port)
+
+        def add_tag_report_callback(self, cb):
+            seen["cb"] = cb
+
+        def connect(self):
+            seen["cb"](self, [{"EPC": b"abcd", "ChannelIndex": 1, "ImpinjRFPhaseAngle": 2048,
+                               "ImpinjPeakRSSI": -6000, "FirstSeenTimestampUTC": 2_000_000}])
+
+        def disconnect(self):
+            seen["closed"] = True
+
+    llrp = types.SimpleNamespace(LLRPReaderConfig=Config, LLRPReaderClient=Client)
+    monkeypatch.setitem(sys.modules, "sllurp", types.SimpleNamespace(llrp=llrp))
+    monkeypatch.setitem(sys.modules, "sllurp.llrp", llrp)
+    got = []
+    reader = LlrpReader("10.0.0.9")
+    reader.start(got.append)
+    reader.stop()
+    assert seen["addr"] == ("10.0.0.9", 5084) and seen["closed"]
+    assert seen["config"]["impinj_tag_content_selector"]["EnableRFPhaseAngle"] is True
+    assert got[0].phase_rad[0] == pytest.approx(math.pi) and got[0].t[0] == 2.0

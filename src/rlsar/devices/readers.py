@@ -158,14 +158,19 @@ class LlrpReader:
             raise ReaderError(f"the LLRP reader needs the llrp extra (GPL-3.0): "
                               f"pip install 'rlsar[llrp]' ({exc})") from None
         self._on_reads = on_reads
+        # key names as sllurp 3's LLRPReaderConfig takes them (its own inventory verb)
         config = LLRPReaderConfig({
-            "antennas": self.antennas, "report_every_n_tags": 1,
-            "impinj_search_mode": 2, "impinj_tag_content_selector": {},
-            "impinj_extended_configuration": True,
-            "tag_content_selector": {"EnableAntennaID": True, "EnableChannelIndex": True,
-                                     "EnablePeakRSSI": True,
-                                     "EnableFirstSeenTimestamp": True},
-            "impinj_reports": True,
+            "antennas": self.antennas, "report_every_n_tags": 1, "start_inventory": True,
+            "tag_content_selector": {
+                "EnableROSpecID": False, "EnableSpecIndex": False,
+                "EnableInventoryParameterSpecID": False, "EnableAntennaID": True,
+                "EnableChannelIndex": True, "EnablePeakRSSI": True,
+                "EnableFirstSeenTimestamp": True, "EnableLastSeenTimestamp": False,
+                "EnableTagSeenCount": True, "EnableAccessSpecID": False,
+                "C1G2EPCMemorySelector": {"EnableCRC": False, "EnablePCBits": False},
+            },
+            "impinj_tag_content_selector": {"EnableRFPhaseAngle": True, "EnablePeakRSSI": True,
+                                            "EnableRFDopplerFrequency": False},
         })
         try:
             self._client = LLRPReaderClient(self.host, self.port, config)
