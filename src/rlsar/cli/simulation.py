@@ -15,7 +15,7 @@ from rlsar.records import write_json
 @cli.command()
 @click.option("--scene", "scene_path", required=True,
               help="scene.json, or a built-in scene name (store)")
-@click.option("--planner", default="spiral", show_default=True, help="planner name")
+@click.option("--planner", default="greedy", show_default=True, help="planner name")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed")
 @click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0),
               help="planner steps after tau_init")

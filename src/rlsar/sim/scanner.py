@@ -79,10 +79,8 @@ class SimScanner:
         s = self.settings
         motion = plan_motion(self._position, trajectory, s.track, self._clock)
         feedback = sample_feedback(motion, s.sim.feedback_hz, s.sim.feedback_jitter_s, self.rng)
-        n_tags = self._tags.shape[0]
         t = sample_read_times(motion, s.sim.read_rate_hz, self.rng)
-        tag = self.rng.integers(0, n_tags, t.size) if n_tags else np.zeros(0, dtype=np.int64)
-        reads = self._reads(t, tag, motion.position(t))
+        reads = self._reads_at(t, motion.position(t))
         end = motion.xy[-1]
         self._position = (float(end[0]), float(end[1]))
         self._clock = motion.end_time + PAUSE_BETWEEN_SCANS_S
@@ -103,6 +101,10 @@ class SimScanner:
         t = np.sort(self.rng.uniform(t_knots[0], t_knots[-1], n))
         xy = np.column_stack([np.interp(t, t_knots, xy_knots[:, 0]),
                               np.interp(t, t_knots, xy_knots[:, 1])])
+        return self._reads_at(t, xy)
+
+    def _reads_at(self, t: np.ndarray, xy: np.ndarray) -> Reads:
+        """Read attempts at times ``t`` from antenna positions ``xy``, each for a random tag."""
         n_tags = self._tags.shape[0]
         tag = self.rng.integers(0, n_tags, t.size) if n_tags else np.zeros(0, dtype=np.int64)
         return self._reads(t, tag, xy)
