@@ -139,3 +139,33 @@ def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
                f"inventory.sqlite and recording/")
 
 
+
+
+@cli.command()
+@click.option("--out", required=True, type=click.Path(path_type=Path),
+              help="folder for policy.zip, policy.json and learning_curve.png")
+@click.option("--timesteps", default=150_000, show_default=True, type=click.IntRange(min=1),
+              help="environment interactions (thesis §4.2)")
+@click.option("--envs", type=click.IntRange(min=1), help="parallel environments (default: cores)")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--scene", "scene_path", help="train on one scene (default: a random scene per episode)")
+@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=1))
+@click.option("--config", "config_path", default="calibrated", show_default=True)
+def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: str | None,
+          max_steps: int, config_path: str) -> None:
+    """Train the PPO trajectory planner in the simulator (thesis §3.3)."""
+    import os
+
+    from rlsar.experiments.episode import load_scene
+    from rlsar.planning.ppo import train as run_training
+
+    settings = load_settings(config_path)
+    scene = load_scene(scene_path) if scene_path else None
+    with click.progressbar(length=timesteps, label="interactions", file=sys.stderr) as bar:
+        def progress(done: int, total: int) -> None:
+            bar.update(min(done, total) - bar.pos)
+
+        path = run_training(out, timesteps=timesteps, envs=envs or os.cpu_count() or 1, seed=seed,
+                            scene=scene, settings=settings, max_steps=max_steps,
+                            progress=progress)
+    click.echo(f"wrote {path}, {out}/policy.json and {out}/learning_curve.png", err=True)

@@ -17,8 +17,17 @@ _FACTORIES: dict[str, Callable[[], Planner]] = {
 }
 
 
+def _ppo(path: str | None = None) -> Planner:
+    from rlsar.planning.ppo import PPOPlanner
+
+    return PPOPlanner(path)
+
+
+_FACTORIES["ppo"] = _ppo
+
+
 def planner_names() -> list[str]:
-    """Every planner name that :func:`make_planner` accepts."""
+    """Every planner name that :func:`make_planner` accepts (and ``ppo:PATH`` for a trained policy)."""
     return sorted(_FACTORIES)
 
 
@@ -28,6 +37,8 @@ def make_planner(name: str) -> Planner:
     Raises:
         ConfigError: the name is unknown (the message lists the known ones).
     """
+    if name.startswith("ppo:"):
+        return _ppo(name[4:])
     factory = _FACTORIES.get(name)
     if factory is None:
         raise ConfigError(f"unknown planner {name!r} (known: {', '.join(planner_names())})")

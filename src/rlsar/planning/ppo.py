@@ -1,0 +1,169 @@
+"""PPO training of the trajectory planner (thesis §3.3, §4.2) and the planner that runs a policy.
+
+Training uses stable-baselines3's PPO with an MLP actor-critic and Adam,
+minibatch 64 (thesis §4.2), over vectorised :class:`~rlsar.planning.env.ScanEnv`
+copies. Evaluation, progress and the learning curve are SB3 callbacks. A
+trained policy is saved as ``policy.zip`` with ``policy.json`` beside it:
+the observation layout version, N, the settings and the training run.
+
+stable-baselines3 and torch are the ``rl`` extra (``pip install 'rlsar[rl]'``).
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rlsar.config import Settings, load_settings, settings_to_dict
+from rlsar.errors import ConfigError
+from rlsar.planning.base import PlannerState
+from rlsar.planning.observation import N_TAGS, OBSERVATION_VERSION, action_to_setpoint, build_observation
+from rlsar.records import Scene
+
+SHIPPED_POLICY = Path(__file__).resolve().parent.parent / "data" / "policy.zip"
+MINIBATCH = 64  # thesis §4.2
+
+
+def _sb3() -> Any:
+    try:
+        import stable_baselines3
+    except ImportError as exc:
+        raise ConfigError(f"PPO needs the rl extra: pip install 'rlsar[rl]' ({exc})") from None
+    return stable_baselines3
+
+
+def _make_env(scene: Scene | None, settings: Settings, max_steps: int, seed: int) -> Callable:
+    def make() -> Any:
+        from stable_baselines3.common.monitor import Monitor
+
+        from rlsar.planning.env import ScanEnv
+
+        env = Monitor(ScanEnv(scene, settings=settings, max_steps=max_steps))
+        env.reset(seed=seed)
+        return env
+
+    return make
+
+
+def train(
+    out: str | Path,
+    *,
+    timesteps: int = 150_000,
+    envs: int = 1,
+    seed: int = 0,
+    scene: Scene | None = None,
+    settings: Settings | None = None,
+    max_steps: int = 20,
+    n_steps: int = 512,
+    eval_every: int = 10_000,
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Train a policy and write ``policy.zip``, ``policy.json``, ``learning_curve.png`` to ``out``."""
+    sb3 = _sb3()
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    settings = settings or load_settings("calibrated")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    makers = [_make_env(scene, settings, max_steps, seed + i) for i in range(envs)]
+    if envs > 1:  # spawn: the parent's numba thread pool does not survive a fork
+        vec = SubprocVecEnv(makers, start_method="spawn")
+    else:
+        vec = DummyVecEnv(makers)
+    vec.seed(seed)
+    curve: list[tuple[int, float, float]] = []
+
+    class Progress(BaseCallback):
+        """Reports progress and records each finished episode's return and length."""
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", []):
+                episode = info.get("episode")
+                if episode is not None:
+                    curve.append((self.num_timesteps, float(episode["r"]), float(episode["l"])))
+            if progress is not None:
+                progress(self.num_timesteps, timesteps)
+            return True
+
+    eval_env = DummyVecEnv([_make_env(scene, settings, max_steps, seed + 10_000)])
+    callbacks = CallbackList([
+        Progress(),
+        EvalCallback(eval_env, n_eval_episodes=3, eval_freq=max(1, eval_every // envs),
+                     log_path=str(out), deterministic=True, verbose=0),
+    ])
+    model = sb3.PPO("MlpPolicy", vec, n_steps=max(MINIBATCH, n_steps // envs),
+                    batch_size=MINIBATCH, seed=seed, verbose=0, device="cpu")
+    with warnings.catch_warnings():  # a subprocess training env beside an in-process eval env
+        warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+        model.learn(total_timesteps=timesteps, callback=callbacks)
+    model.save(out / "policy.zip")
+    vec.close()
+    eval_env.close()
+    meta = {"observation_version": OBSERVATION_VERSION, "n_tags": N_TAGS,
+            "timesteps": timesteps, "envs": envs, "seed": seed, "max_steps": max_steps,
+            "scene": None if scene is None else scene.extra.get("name", "fixed"),
+            "settings": settings_to_dict(settings)}
+    (out / "policy.json").write_text(json.dumps(meta, indent=2) + "\n")
+    _learning_curve(curve, out / "learning_curve.png")
+    return out / "policy.zip"
+
+
+def _learning_curve(curve: list[tuple[int, float, float]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    if curve:
+        steps, returns, _ = (np.array(c) for c in zip(*curve, strict=True))
+        ax.plot(steps, returns, ".", ms=3, alpha=0.4, label="episode return")
+        window = max(1, len(returns) // 20)
+        smooth = np.convolve(returns, np.ones(window) / window, mode="valid")
+        ax.plot(steps[window - 1:], smooth, label=f"mean of {window}")
+        ax.legend()
+    ax.set(xlabel="interactions", ylabel="return", title="PPO learning curve")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+class PPOPlanner:
+    """A trained policy as a planner (``--planner ppo``): the eq. 3.14 state in, a setpoint out.
+
+    Args:
+        path: ``policy.zip``; its ``policy.json`` must carry the same observation version.
+    """
+
+    name = "ppo"
+
+    def __init__(self, path: str | Path | None = None) -> None:
+        path = Path(path) if path is not None else SHIPPED_POLICY
+        if not path.exists():
+            raise ConfigError(
+                f"{path}: no trained policy (none ships yet; train one with rlsar train)")
+        meta_path = path.with_suffix(".json")
+        meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        if meta.get("observation_version") != OBSERVATION_VERSION:
+            raise ConfigError(
+                f"{path}: observation version {meta.get('observation_version')} does not match "
+                f"this rlsar ({OBSERVATION_VERSION}); retrain the policy")
+        self.n_tags = int(meta.get("n_tags", N_TAGS))
+        self.model = _sb3().PPO.load(path, device="cpu")
+
+    def reset(self, settings: Settings, *, rng: np.random.Generator) -> None:
+        """Nothing to prepare: the policy is deterministic."""
+
+    def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
+        """The policy's action for the eq. 3.14 state, mapped onto the track."""
+        obs = build_observation(state.estimates, state.antenna, state.distance_m, state.settings,
+                                self.n_tags)
+        action, _ = self.model.predict(obs, deterministic=True)
+        return action_to_setpoint(action, state.settings)
