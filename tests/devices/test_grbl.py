@@ -84,3 +84,10 @@ def test_a_silent_port_is_a_clear_error():
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_track_bounds_beyond_grbls_travel_are_refused(emulator):
+    track = GrblTrack(emulator.port_url, TrackConfig(x=(0.0, 3.5)))
+    with pytest.raises(GrblError, match=r"track.x \[0.0, 3.5\] m exceeds grbl's travel \$130"):
+        track.connect()
+    assert emulator.moves == []

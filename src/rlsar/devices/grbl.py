@@ -186,8 +186,19 @@ class GrblTrack:
             if line.startswith("$") and "=" in line:
                 key, value = line.split("=", 1)
                 self.settings[key] = value.split()[0]
+        self._check_travel()
         self.command("G21 G90")
         self.position_m = self.poll()
+
+    def _check_travel(self) -> None:
+        """Refuse track bounds beyond grbl's own maximum travel ($130 for X, $131 for Y)."""
+        for key, axis, (lo, hi) in (("$130", "x", self.track.x), ("$131", "y", self.track.y)):
+            if key not in self.settings:
+                continue
+            travel_m = float(self.settings[key]) / 1000.0
+            if lo < -1e-9 or hi > travel_m + 1e-9:
+                raise GrblError(f"track.{axis} [{lo}, {hi}] m exceeds grbl's travel "
+                                f"{key}={self.settings[key]} mm (0 to {travel_m:g} m)")
 
     def poll(self) -> tuple[float, float]:
         """Ask for one status report and return the antenna (x, y) [m]."""
