@@ -188,6 +188,7 @@ class Session:
         for e in current:
             if e.converged and e.epc not in self._localized:
                 self._localized[e.epc] = e
+                self.localizer.freeze(e.epc)  # localized: later reads cannot change its result
         self.estimates = tuple(self._localized.get(e.epc, e) for e in current)
         event = StepEvent(step, tuple(trajectory), path, log, self.estimates, self.distance_m,
                           length)

@@ -89,6 +89,7 @@ class _TagState:
     open: dict[GroupKey, _Cluster] = field(default_factory=dict)
     refine_clusters: list[_Cluster] = field(default_factory=list)
     estimate: TagEstimate | None = None
+    frozen: bool = False
 
     def antenna_xyz(self) -> np.ndarray:
         if len(self.antenna_parts) > 1:
@@ -135,10 +136,14 @@ class Localizer:
         self.unplaced_reads += prepared.unplaced_reads
         for epc, count in prepared.reads_per_tag.items():
             state = self._state(epc)
+            if state.frozen:
+                continue
             state.reads += count
             state.estimate = None
         for epc, groups in prepared.groups.items():
-            self._add_groups(self._state(epc), groups)
+            state = self._state(epc)
+            if not state.frozen:
+                self._add_groups(state, groups)
         self._tails.update(prepared.tails)
         self._close_far_clusters(log)
         return self.estimates()
@@ -194,6 +199,13 @@ class Localizer:
                 state = self._tags.get(key[0])
                 if state is not None:
                     state.open.pop(key, None)
+
+    def freeze(self, epc: str) -> None:
+        """Stop updating a tag (it is localized): its estimate stays as it is, at no further cost."""
+        state = self._state(epc)
+        state.frozen = True
+        state.open.clear()
+        state.refine_clusters.clear()
 
     def estimates(self) -> list[TagEstimate]:
         """Every target's current estimate, in target order."""
