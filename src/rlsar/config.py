@@ -123,6 +123,7 @@ class SarConfig:
     refine: bool = False  # sub-voxel refinement of the peak on a finer local grid
     refine_factor: int = 5  # the refinement grid divides each voxel this many times
     kernel: str = "fast"  # "fast" (numba) or "reference" (numpy)
+    bin_wavelengths: float = 1 / 32  # reads within this much travel, in λ, enter eq. 3.8 as one sum; 0: off
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -136,6 +137,8 @@ class SarConfig:
         if self.refine_factor < 2:
             raise ConfigError(f"sar.refine_factor: must be at least 2, got {self.refine_factor}")
         _choice("sar.kernel", self.kernel, ("fast", "reference"))
+        if not 0 <= self.bin_wavelengths <= 0.125:
+            raise ConfigError(f"sar.bin_wavelengths: must be in [0, 0.125], got {self.bin_wavelengths}")
 
     @property
     def interval_ratio(self) -> float:

@@ -78,3 +78,25 @@ def test_registered_id_makes_the_env():
     assert obs.shape == (28,)
     _, _, term, trunc, _ = env.step(np.zeros(2, dtype=np.float32))
     assert term or trunc
+
+
+def test_scene_pool_keeps_tau_init_scans_and_stays_deterministic():
+    def episodes(seed):
+        env = ScanEnv(n_tags=4, max_steps=1, scene_pool=2)
+        out = []
+        for i in range(5):
+            obs, _ = env.reset(seed=seed if i == 0 else None)
+            truth = tuple((t.x, t.y) for t in env.session.scanner.scene.tags)
+            env.step(np.array([0.5, -0.5], dtype=np.float32))
+            after = tuple(e.dop for e in env.session.estimates)  # depends on every read time
+            out.append((truth, obs.tobytes(), after))
+        return out, len(env._pool)
+
+    first, kept = episodes(7)
+    scenes = {truth for truth, _, _ in first}
+    assert kept == len(scenes) <= 2  # 5 episodes over at most 2 kept τ_init scans
+    for scene in scenes:
+        runs = [(obs, after) for truth, obs, after in first if truth == scene]
+        assert len({obs for obs, _ in runs}) == 1  # the kept τ_init state
+        assert len({after for _, after in runs}) == len(runs)  # fresh reads after it
+    assert episodes(7) == (first, kept)  # one seed, the same episodes

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from rlsar.config import GridConfig, RegionConfig, Settings
-from rlsar.sar.hologram import VoxelGrid, holograms_fast, holograms_reference
+from rlsar.sar.hologram import VoxelGrid, bin_reads, holograms_fast, holograms_reference
 from rlsar.sar.preprocess import CoherentGroups
 
 
@@ -22,7 +22,7 @@ def test_fast_kernel_equals_reference(n_groups):
     cuts = np.sort(rng.choice(np.arange(5, n - 5), n_groups - 1, replace=False))
     offsets = np.concatenate([[0], cuts, [n]]).astype(np.int64)
     groups = CoherentGroups(pos, rng.uniform(0, 2 * np.pi, n),
-                            rng.uniform(37, 39, n), offsets)
+                            rng.uniform(37, 39, n), offsets, amplitude=rng.uniform(0.5, 3, n))
     points = VoxelGrid.from_settings(RegionConfig(), GridConfig(0.25, 0.25, 0.4)).points()
     ref = holograms_reference(points, groups)
     fast = holograms_fast(points, groups)
@@ -41,3 +41,41 @@ def test_noise_free_group_peaks_at_one_at_the_tag():
     groups = CoherentGroups(pos, phase, np.full(200, k), np.array([0, 200]))
     value = holograms_fast(tag[None, :], groups)
     assert abs(value[0, 0]) / 200 == pytest.approx(1.0, abs=1e-9)
+
+
+def _noisy_scan(rng, n=4000):
+    """A 2 m straight scan over a tag with thesis noise: ±1.5 cm on the distance, 5° of phase."""
+    tag = np.array([1.3, 1.1, 0.7])
+    t = np.sort(rng.uniform(0, 1, n))
+    pos = np.column_stack([0.5 + 2.0 * t, np.full(n, 0.6) + 0.3 * t, np.full(n, 2.4)])
+    k = 4 * np.pi / 0.3276
+    dist = np.linalg.norm(pos - tag, axis=1) + rng.uniform(-0.015, 0.015, n)
+    phase = k * dist + rng.normal(0, 0.087, n)
+    cut = n // 3
+    return tag, CoherentGroups(pos, phase, np.full(n, k), np.array([0, cut, n]))
+
+
+def test_binned_reads_give_the_same_hologram_within_a_percent():
+    tag, groups = _noisy_scan(np.random.default_rng(5))
+    binned = bin_reads(groups, 0.3276 / 32)
+    assert binned.n_groups == 2 and binned.n_reads < groups.n_reads / 10
+    np.testing.assert_allclose(binned.weights().sum() <= groups.n_reads, True)
+    points = VoxelGrid.from_settings(RegionConfig(), GridConfig(0.05, 0.05, 0.1)).points()
+    exact = np.abs(holograms_fast(points, groups)) / groups.sizes[:, None]
+    approx = np.abs(holograms_fast(points, binned)) / groups.sizes[:, None]
+    assert np.max(np.abs(approx - exact)) < 0.01  # P of eq. 3.8 is in [0, 1]
+    total_exact, total_approx = exact.sum(axis=0), approx.sum(axis=0)
+    assert np.argmax(total_approx) == np.argmax(total_exact)
+    assert np.linalg.norm(points[np.argmax(total_exact)] - tag) < 0.15
+
+
+def test_binning_never_crosses_a_group_or_a_wavenumber_and_zero_is_off():
+    tag, groups = _noisy_scan(np.random.default_rng(6), n=300)
+    assert bin_reads(groups, 0.0) is groups
+    k = groups.wavenumber.copy()
+    k[150:] *= 1.01  # a channel change inside the second group
+    hopped = CoherentGroups(groups.positions, groups.phase_rad, k, groups.offsets)
+    binned = bin_reads(hopped, 10.0)  # a bin as long as the whole scan
+    assert binned.sizes.tolist() == [1, 2]  # group 0 whole; group 1 split at the channel change
+    np.testing.assert_allclose(binned.weights(), [np.abs(np.exp(1j * groups.phase_rad[a:b]).sum())
+                                                   for a, b in [(0, 100), (100, 150), (150, 300)]])

@@ -50,15 +50,18 @@ def _split(log, t_cut):
 @pytest.mark.parametrize("combine", ["clusters", "channels"])
 def test_scans_split_mid_path_equal_one_scan(combine):
     log = path_log(ON_NODES, distance_noise_m=0.015, frequency_hz=FCC_CHANNELS_HZ[:3])
-    settings = Settings().replace("sar", combine=combine)
-    whole = Localizer(settings)
-    whole.update(log)
-    inc = Localizer(settings)
-    for part in _split(log, log.feedback.t[0] + 150.0):
-        inc.update(part)
-    for epc in ON_NODES:
-        np.testing.assert_allclose(inc.hologram(epc), whole.hologram(epc), rtol=1e-9, atol=1e-9)
-        assert inc.antenna_positions(epc).shape == whole.antenna_positions(epc).shape
+    for bin_wavelengths, tol in ((0.0, 1e-9), (1 / 32, 1e-3)):  # a bin ends with its scan
+        settings = Settings().replace("sar", combine=combine, bin_wavelengths=bin_wavelengths)
+        whole = Localizer(settings)
+        whole.update(log)
+        inc = Localizer(settings)
+        for part in _split(log, log.feedback.t[0] + 150.0):
+            inc.update(part)
+        for epc in ON_NODES:
+            peak = whole.hologram(epc).max()
+            np.testing.assert_allclose(inc.hologram(epc), whole.hologram(epc), rtol=0,
+                                       atol=tol * peak)
+            assert inc.antenna_positions(epc).shape == whole.antenna_positions(epc).shape
 
 
 def test_clusters_below_five_reads_are_dropped():

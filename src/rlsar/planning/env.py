@@ -10,10 +10,16 @@ of the step's scan (so an episode's return carries −α × total distance) plus
 β·min(−(1 − Δ/0.5 m), 0), which penalises scans shorter than 0.5 m; then
 +``SUCCESS_REWARD`` (1) when every tag is localized (``terminated``) or
 ``LIMIT_PENALTY`` (−1) when the step limit is reached first (``truncated``).
+
+With ``scene_pool = K`` the episodes draw from K scenes of the generator
+whose τ_init scans are simulated once and kept: a reset then copies a kept
+session and gives its reader fresh randomness, instead of scanning τ_init
+(about a third of the cost of training) again. ``K = 0`` scans every episode.
 """
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium as gym
@@ -52,19 +58,25 @@ class ScanEnv(gym.Env):
         hidden_share: share of hidden tags of a drawn scene.
         settings: run settings (default: the packaged ``calibrated`` configuration).
         max_steps: planner steps per episode.
+        scene_pool: keep this many drawn scenes with their τ_init scanned (0: none).
     """
 
     metadata = {"render_modes": []}
 
     def __init__(self, scene: Scene | None = None, *, n_tags: int = 15,
                  hidden_share: float = 4 / 15, settings: Settings | None = None,
-                 max_steps: int = 20) -> None:
+                 max_steps: int = 20, scene_pool: int = 0) -> None:
         super().__init__()
         self.fixed_scene = scene
         self.n_tags = n_tags
         self.hidden_share = hidden_share
         self.base_settings = settings or load_settings("calibrated")
         self.max_steps = max_steps
+        if scene_pool < 0:
+            raise ValueError(f"scene_pool must not be negative, got {scene_pool}")
+        self.scene_pool = scene_pool
+        self._pool: dict[int, Session] = {}
+        self._pool_seed: int | None = None
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (observation_size(N_TAGS),),
                                                 dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
@@ -77,17 +89,32 @@ class ScanEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Draw a scene, scan τ_init, and return the first observation."""
+        """Draw a scene, scan τ_init (or copy a kept scan), and return the first observation."""
         super().reset(seed=seed)
         rng = self.np_random
+        if not self.scene_pool:
+            self.session = self._begin(rng)
+        else:
+            if self._pool_seed is None or seed is not None:
+                self._pool_seed, self._pool = int(rng.integers(2**63)), {}
+            slot = int(rng.integers(self.scene_pool))
+            kept = self._pool.get(slot)
+            if kept is None:
+                kept = self._begin(np.random.default_rng([self._pool_seed, slot]))
+                self._pool[slot] = kept
+            self.session = copy.deepcopy(kept)
+            self.session.scanner.rng = np.random.default_rng(int(rng.integers(2**63)))
+        return self._obs(), {"distance_m": self.session.distance_m}
+
+    def _begin(self, rng: np.random.Generator) -> Session:
         scene = self.fixed_scene or random_scene(self.n_tags, rng=rng,
                                                  hidden_share=self.hidden_share)
         settings = settings_for_scene(self.base_settings, scene)
         scanner = SimScanner(scene, settings, rng=rng)
-        self.session = Session(scanner, settings, targets=scene.epcs, max_steps=self.max_steps,
-                               keep_events=False)
-        self.session.begin()
-        return self._obs(), {"distance_m": self.session.distance_m}
+        session = Session(scanner, settings, targets=scene.epcs, max_steps=self.max_steps,
+                          keep_events=False)
+        session.begin()
+        return session
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Scan to the action's setpoint; reward by eq. 3.15–3.16 plus the terminal terms."""

@@ -4,12 +4,18 @@ For a group of N reads with antenna positions a_i, compared phases φ_i and
 wavenumbers k_i = 4π/λ_i (round trip, so k_i·|a_i − v| = 2π d_i/λ_i of
 eq. 3.8), the likelihood of voxel v is
 
-    P(v) = | S(v) | / N,   S(v) = Σ_i exp(j (k_i |a_i − v| − φ_i))
+    P(v) = | S(v) | / N,   S(v) = Σ_i w_i exp(j (k_i |a_i − v| − φ_i))
 
-The kernels return the complex sums S, so that a cluster that grows over
-several scans is updated by adding the new reads' sums. Two kernels pass the
-same tests: :func:`holograms_reference` (plain numpy) and
-:func:`holograms_fast` (numba, parallel over voxels).
+with w_i = 1 for raw reads. The kernels return the complex sums S, so that a
+cluster that grows over several scans is updated by adding the new reads'
+sums. Two kernels pass the same tests: :func:`holograms_reference` (plain
+numpy) and :func:`holograms_fast` (numba, parallel over voxels).
+
+:func:`bin_reads` shrinks the work before the kernel: consecutive reads of one
+group whose antenna positions lie within a small fraction of λ are summed
+into one row (their phasor sum at their mean position, weight = its
+magnitude), which changes every term of S by less than k·b, the phase the
+antenna covers within a bin.
 """
 
 from __future__ import annotations
@@ -90,7 +96,7 @@ def holograms_reference(points: np.ndarray, groups: CoherentGroups) -> np.ndarra
             diff = groups.positions[lo:hi, None, :] - points[None, :, :]
             dist = np.sqrt(np.einsum("rvk,rvk->rv", diff, diff))
             arg = groups.wavenumber[lo:hi, None] * dist - groups.phase_rad[lo:hi, None]
-            acc += np.exp(1j * arg).sum(axis=0)
+            acc += (groups.weights()[lo:hi, None] * np.exp(1j * arg)).sum(axis=0)
         out[g] = acc
     return out
 
@@ -107,8 +113,73 @@ def holograms_fast(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
         np.ascontiguousarray(pos[:, 2]),
         np.ascontiguousarray(groups.phase_rad, dtype=np.float64),
         np.ascontiguousarray(groups.wavenumber, dtype=np.float64),
+        np.ascontiguousarray(groups.weights(), dtype=np.float64),
         np.ascontiguousarray(groups.offsets, dtype=np.int64),
     )
+
+
+def bin_reads(groups: CoherentGroups, bin_m: float) -> CoherentGroups:
+    """The same groups with runs of nearby reads summed into one row each.
+
+    A bin starts at a read and takes the following reads of its group on the
+    same wavenumber while they lie within ``bin_m`` of that first read. Its
+    row is the mean antenna position, the argument ψ and weight |C| of the
+    phasor sum C = Σ exp(jφ_i), so that w·exp(j(k|ā − v| − ψ)) is the sum of
+    the bin's eq. 3.8 terms up to a phase error below k·``bin_m`` each.
+    Group boundaries, keys and order are kept; ``bin_m <= 0`` returns ``groups``.
+    """
+    if bin_m <= 0 or groups.n_reads == 0:
+        return groups
+    pos = np.ascontiguousarray(groups.positions, dtype=np.float64)
+    out_pos, phase, k, amp, offsets = _bin_numba(
+        pos, np.ascontiguousarray(groups.phase_rad, dtype=np.float64),
+        np.ascontiguousarray(groups.wavenumber, dtype=np.float64),
+        np.ascontiguousarray(groups.weights(), dtype=np.float64),
+        np.ascontiguousarray(groups.offsets, dtype=np.int64), float(bin_m))
+    return CoherentGroups(out_pos, phase, k, offsets, groups.keys, groups.continues, amp)
+
+
+@numba.njit(cache=True)
+def _bin_numba(pos, phase, wavenumber, weight, offsets, bin_m):  # pragma: no cover - jitted
+    n = phase.shape[0]
+    out_pos = np.empty((n, 3))
+    out_phase = np.empty(n)
+    out_k = np.empty(n)
+    out_amp = np.empty(n)
+    out_offsets = np.empty_like(offsets)
+    out_offsets[0] = 0
+    limit = bin_m * bin_m
+    m = 0
+    for g in range(offsets.shape[0] - 1):
+        i = offsets[g]
+        end = offsets[g + 1]
+        while i < end:
+            sx = sy = sz = re = im = 0.0
+            j = i
+            while j < end and wavenumber[j] == wavenumber[i]:
+                dx = pos[j, 0] - pos[i, 0]
+                dy = pos[j, 1] - pos[i, 1]
+                dz = pos[j, 2] - pos[i, 2]
+                if dx * dx + dy * dy + dz * dz > limit:
+                    break
+                sx += pos[j, 0]
+                sy += pos[j, 1]
+                sz += pos[j, 2]
+                re += weight[j] * math.cos(phase[j])
+                im += weight[j] * math.sin(phase[j])
+                j += 1
+            count = j - i
+            out_pos[m, 0] = sx / count
+            out_pos[m, 1] = sy / count
+            out_pos[m, 2] = sz / count
+            out_phase[m] = math.atan2(im, re)
+            out_k[m] = wavenumber[i]
+            out_amp[m] = math.hypot(re, im)
+            m += 1
+            i = j
+        out_offsets[g + 1] = m
+    return out_pos[:m].copy(), out_phase[:m].copy(), out_k[:m].copy(), out_amp[:m].copy(), \
+        out_offsets
 
 
 KERNELS = {"reference": holograms_reference, "fast": holograms_fast}
@@ -123,7 +194,7 @@ _INV_TWO_PI = 1.0 / _TWO_PI
 # math.sin/math.cos, which numba cannot vectorise. This is about 8x faster
 # than the libm calls and accurate to ~1e-11.
 @numba.njit(parallel=True, cache=True, fastmath=True)
-def _holograms_numba(points, px, py, pz, phase, wavenumber, offsets):  # pragma: no cover - jitted
+def _holograms_numba(points, px, py, pz, phase, wavenumber, weight, offsets):  # pragma: no cover - jitted
     n_groups = offsets.shape[0] - 1
     n_vox = points.shape[0]
     out = np.empty((n_groups, n_vox), dtype=np.complex128)
@@ -147,7 +218,7 @@ def _holograms_numba(points, px, py, pz, phase, wavenumber, offsets):  # pragma:
                     1.0 / 40320 + u2 * (-1.0 / 3628800 + u2 * (1.0 / 479001600))))))
                 s, c = 2.0 * s * c, c * c - s * s
                 s, c = 2.0 * s * c, c * c - s * s
-                re += c
-                im += s
+                re += weight[i] * c
+                im += weight[i] * s
             out[g, v] = complex(re, im)
     return out

@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from rlsar.config import Settings
+from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.records import ScanLog
 from rlsar.sar.confidence import confidence_interval, dilution_of_precision, is_converged
-from rlsar.sar.hologram import KERNELS, VoxelGrid
+from rlsar.sar.hologram import KERNELS, VoxelGrid, bin_reads
 from rlsar.sar.preprocess import ClusterTail, CoherentGroups, GroupKey, prepare
 
 BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
@@ -110,6 +110,7 @@ class Localizer:
         self.grid = VoxelGrid.from_settings(settings.region, settings.grid)
         self.points = self.grid.points()
         self._kernel = KERNELS[settings.sar.kernel]
+        self._bin_m = settings.sar.bin_wavelengths * SPEED_OF_LIGHT / settings.radio.frequency_hz
         self._fixed_targets = targets is not None
         self._tags: dict[str, _TagState] = {}
         self._tails: dict[GroupKey, ClusterTail] = {}
@@ -131,19 +132,19 @@ class Localizer:
 
     def update(self, log: ScanLog) -> list[TagEstimate]:
         """Add one scan's reads and return every target's estimate."""
-        targets = list(self._tags) if self._fixed_targets else None
+        targets = None
+        if self._fixed_targets or any(s.frozen for s in self._tags.values()):
+            targets = [epc for epc, s in self._tags.items() if not s.frozen]
+            if not self._fixed_targets:  # new EPCs still become targets
+                targets += sorted(set(log.reads.epc.tolist()) - set(self._tags))
         prepared = prepare(log.reads, log.feedback, self.settings, targets, self._tails)
         self.unplaced_reads += prepared.unplaced_reads
         for epc, count in prepared.reads_per_tag.items():
             state = self._state(epc)
-            if state.frozen:
-                continue
             state.reads += count
             state.estimate = None
         for epc, groups in prepared.groups.items():
-            state = self._state(epc)
-            if not state.frozen:
-                self._add_groups(state, groups)
+            self._add_groups(self._state(epc), groups)
         self._tails.update(prepared.tails)
         self._close_far_clusters(log)
         return self.estimates()
@@ -160,7 +161,7 @@ class Localizer:
             self._add_batch(state, groups.subset(g0, min(groups.n_groups, g0 + batch)))
 
     def _add_batch(self, state: _TagState, groups: CoherentGroups) -> None:
-        sums = self._kernel(self.points, groups)
+        sums = self._kernel(self.points, bin_reads(groups, self._bin_m))
         minimum = self.settings.sar.min_cluster_reads
         refine = self.settings.sar.refine
         for g, key in enumerate(groups.keys):

@@ -59,6 +59,9 @@ class CoherentGroups:
         offsets: group g holds rows ``offsets[g]:offsets[g + 1]``, shape (G + 1,).
         keys: the (EPC, antenna, channel) of each group.
         continues: whether group g continues the open cluster of its key, shape (G,).
+        amplitude: weight of each row in eq. 3.8, shape (n,); ``None`` means one
+            per read. Rows that stand for several reads (:func:`rlsar.sar.hologram.bin_reads`)
+            carry the magnitude of their reads' phasor sum.
     """
 
     positions: np.ndarray
@@ -67,6 +70,11 @@ class CoherentGroups:
     offsets: np.ndarray
     keys: tuple[GroupKey, ...] = ()
     continues: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    amplitude: np.ndarray | None = None
+
+    def weights(self) -> np.ndarray:
+        """The row weights of eq. 3.8: ``amplitude``, or ones."""
+        return np.ones(self.n_reads) if self.amplitude is None else self.amplitude
 
     @property
     def n_groups(self) -> int:
@@ -86,9 +94,10 @@ class CoherentGroups:
     def subset(self, g0: int, g1: int) -> CoherentGroups:
         """Groups g0 … g1 − 1 alone."""
         a, b = int(self.offsets[g0]), int(self.offsets[g1])
+        amp = None if self.amplitude is None else self.amplitude[a:b]
         return CoherentGroups(self.positions[a:b], self.phase_rad[a:b], self.wavenumber[a:b],
                               self.offsets[g0:g1 + 1] - a, self.keys[g0:g1],
-                              self.continues[g0:g1])
+                              self.continues[g0:g1], amp)
 
     def group(self, g: int) -> CoherentGroups:
         """Group g alone."""
@@ -98,7 +107,7 @@ class CoherentGroups:
         """All rows as one group."""
         return CoherentGroups(self.positions, self.phase_rad, self.wavenumber,
                               np.array([0, self.n_reads], dtype=np.int64),
-                              self.keys[:1], self.continues[:1])
+                              self.keys[:1], self.continues[:1], self.amplitude)
 
     @staticmethod
     def concat(parts: list[CoherentGroups]) -> CoherentGroups:
@@ -113,6 +122,8 @@ class CoherentGroups:
             np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
             tuple(k for p in parts for k in p.keys),
             np.concatenate([p.continues for p in parts]),
+            None if all(p.amplitude is None for p in parts)
+            else np.concatenate([p.weights() for p in parts]),
         )
 
     @classmethod
@@ -250,13 +261,20 @@ def prepare(
     xy, placed = synchronise(reads.t, feedback)
     unplaced = int(len(reads) - placed.sum())
     r = reads.take(placed)
-    seen = tuple(np.unique(r.epc).tolist()) if len(r) else ()
-    if len(r) and targets is not None:
-        mask = np.isin(r.epc, list(set(targets)))
-        r, xy = r.take(mask), xy[mask]
     if len(r) == 0:
-        return PreparedScan({}, {}, unplaced, seen, {})
-    epcs, tag_index = np.unique(r.epc, return_inverse=True)
+        return PreparedScan({}, {}, unplaced, (), {})
+    epcs, tag_index = np.unique(r.epc, return_inverse=True)  # the one pass over the EPC strings
+    seen = tuple(epcs.tolist())
+    if targets is not None:
+        wanted = set(targets)
+        is_target = np.array([e in wanted for e in seen], dtype=bool)
+        if not is_target.all():
+            mask = is_target[tag_index]
+            r, xy = r.take(mask), xy[mask]
+            if len(r) == 0:
+                return PreparedScan({}, {}, unplaced, seen, {})
+            renumber = np.cumsum(is_target) - 1
+            epcs, tag_index = epcs[is_target], renumber[tag_index[mask]]
     counts = np.bincount(tag_index, minlength=len(epcs))
     reads_per_tag = {str(e): int(c) for e, c in zip(epcs, counts, strict=True)}
 
