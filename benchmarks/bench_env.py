@@ -1,6 +1,6 @@
 """Environment steps per second of rlsar/Scan-v0 (random actions, 15-tag random scenes).
 
-    python benchmarks/bench_env.py [steps]
+    python benchmarks/bench_env.py [steps] [scene_pool]
 
 The number that decides whether 150,000-step PPO training fits on this machine.
 """
@@ -17,7 +17,8 @@ from rlsar.planning.env import ScanEnv
 
 def main() -> None:
     steps = int(sys.argv[1]) if len(sys.argv) > 1 else 60
-    env = ScanEnv(n_tags=15, max_steps=20)
+    pool = int(sys.argv[2]) if len(sys.argv) > 2 else 0
+    env = ScanEnv(n_tags=15, max_steps=20, scene_pool=pool)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
     resets, t = 1, time.perf_counter()
@@ -28,7 +29,7 @@ def main() -> None:
             resets += 1
     dt = time.perf_counter() - t
     rate = steps / dt
-    print(f"{steps} steps and {resets} resets in {dt:.1f} s: {rate:.2f} steps/s; "
+    print(f"scene pool {pool}: {steps} steps and {resets} resets in {dt:.1f} s: {rate:.2f} steps/s; "
           f"150,000 steps would take {150_000 / rate / 3600:.1f} h in one process")
 
 

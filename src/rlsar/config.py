@@ -123,7 +123,7 @@ class SarConfig:
     refine: bool = False  # sub-voxel refinement of the peak on a finer local grid
     refine_factor: int = 5  # the refinement grid divides each voxel this many times
     kernel: str = "fast"  # "fast" (numba) or "reference" (numpy)
-    bin_wavelengths: float = 1 / 32  # reads within this much travel, in λ, enter eq. 3.8 as one sum; 0: off
+    bin_wavelengths: float = 1 / 16  # reads within this much travel, in λ, enter eq. 3.8 as one sum; 0: off
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""

@@ -57,7 +57,7 @@ def _noisy_scan(rng, n=4000):
 
 def test_binned_reads_give_the_same_hologram_within_a_percent():
     tag, groups = _noisy_scan(np.random.default_rng(5))
-    binned = bin_reads(groups, 0.3276 / 32)
+    binned = bin_reads(groups, 0.3276 / 16)
     assert binned.n_groups == 2 and binned.n_reads < groups.n_reads / 10
     np.testing.assert_allclose(binned.weights().sum() <= groups.n_reads, True)
     points = VoxelGrid.from_settings(RegionConfig(), GridConfig(0.05, 0.05, 0.1)).points()

@@ -98,3 +98,13 @@ def test_unwrap_does_not_slip_under_the_thesis_noise():
     out = unwrap_segments(np.mod(noisy, math.pi), np.array([0]), math.pi)
     residual = (out - out[0]) - (noisy - noisy[0])
     assert np.all(np.abs(residual) < 1e-9)  # no read is off by a multiple of pi
+
+
+def test_factorize_equals_numpy_unique():
+    from rlsar.sar.preprocess import factorize
+
+    rng = np.random.default_rng(0)
+    names = np.array(["E28011", "E2801", "30083", "E28011A", "A"])  # prefixes of each other
+    text = names[rng.integers(0, names.size, 500)]
+    for got, want in zip(factorize(text), np.unique(text, return_inverse=True), strict=True):
+        np.testing.assert_array_equal(got, want)

@@ -9,6 +9,7 @@ import click
 
 from rlsar.cli.common import SessionOutputs, cli, echo_progress, output_options
 from rlsar.config import load_settings
+from rlsar.planning.ppo import DEFAULT_SCENE_POOL
 from rlsar.records import write_json
 
 
@@ -150,9 +151,11 @@ def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--scene", "scene_path", help="train on one scene (default: a random scene per episode)")
 @click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=1))
+@click.option("--scene-pool", default=DEFAULT_SCENE_POOL, show_default=True, type=click.IntRange(min=0),
+              help="drawn scenes kept with their tau_init scan, per worker (0: scan every episode)")
 @click.option("--config", "config_path", default="calibrated", show_default=True)
 def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: str | None,
-          max_steps: int, config_path: str) -> None:
+          max_steps: int, scene_pool: int, config_path: str) -> None:
     """Train the PPO trajectory planner in the simulator (thesis §3.3)."""
     import os
 
@@ -167,5 +170,5 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
 
         path = run_training(out, timesteps=timesteps, envs=envs or os.cpu_count() or 1, seed=seed,
                             scene=scene, settings=settings, max_steps=max_steps,
-                            progress=progress)
+                            scene_pool=scene_pool, progress=progress)
     click.echo(f"wrote {path}, {out}/policy.json and {out}/learning_curve.png", err=True)

@@ -11,9 +11,11 @@ stable-baselines3 and torch are the ``rl`` extra (``pip install 'rlsar[rl]'``).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +29,22 @@ from rlsar.records import Scene
 
 SHIPPED_POLICY = Path(__file__).resolve().parent.parent / "data" / "policy.zip"
 MINIBATCH = 64  # thesis §4.2
+DEFAULT_SCENE_POOL = 256  # drawn scenes kept per training worker
+
+
+@contextlib.contextmanager
+def _environment(**values: str) -> Iterator[None]:
+    """Set environment variables for the processes started inside the block."""
+    old = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _sb3() -> Any:
@@ -37,13 +55,15 @@ def _sb3() -> Any:
     return stable_baselines3
 
 
-def _make_env(scene: Scene | None, settings: Settings, max_steps: int, seed: int) -> Callable:
+def _make_env(scene: Scene | None, settings: Settings, max_steps: int, seed: int,
+              scene_pool: int = 0) -> Callable:
     def make() -> Any:
         from stable_baselines3.common.monitor import Monitor
 
         from rlsar.planning.env import ScanEnv
 
-        env = Monitor(ScanEnv(scene, settings=settings, max_steps=max_steps))
+        env = Monitor(ScanEnv(scene, settings=settings, max_steps=max_steps,
+                              scene_pool=scene_pool))
         env.reset(seed=seed)
         return env
 
@@ -61,9 +81,16 @@ def train(
     max_steps: int = 20,
     n_steps: int = 512,
     eval_every: int = 10_000,
+    scene_pool: int = DEFAULT_SCENE_POOL,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
-    """Train a policy and write ``policy.zip``, ``policy.json``, ``learning_curve.png`` to ``out``."""
+    """Train a policy and write ``policy.zip``, ``policy.json``, ``learning_curve.png`` to ``out``.
+
+    Each of the ``envs`` worker processes keeps ``scene_pool`` drawn scenes with
+    their τ_init scans (:class:`~rlsar.planning.env.ScanEnv`) and runs its
+    hologram kernel on one thread, so that the workers share the cores
+    instead of competing for them. Evaluation uses fresh scenes.
+    """
     sb3 = _sb3()
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -71,9 +98,10 @@ def train(
     settings = settings or load_settings("calibrated")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    makers = [_make_env(scene, settings, max_steps, seed + i) for i in range(envs)]
+    makers = [_make_env(scene, settings, max_steps, seed + i, scene_pool) for i in range(envs)]
     if envs > 1:  # spawn: the parent's numba thread pool does not survive a fork
-        vec = SubprocVecEnv(makers, start_method="spawn")
+        with _environment(NUMBA_NUM_THREADS="1"):  # read by numba as each worker starts
+            vec = SubprocVecEnv(makers, start_method="spawn")
     else:
         vec = DummyVecEnv(makers)
     vec.seed(seed)
@@ -107,6 +135,7 @@ def train(
     eval_env.close()
     meta = {"observation_version": OBSERVATION_VERSION, "n_tags": N_TAGS,
             "timesteps": timesteps, "envs": envs, "seed": seed, "max_steps": max_steps,
+            "scene_pool": scene_pool, "n_steps": n_steps,
             "scene": None if scene is None else scene.extra.get("name", "fixed"),
             "settings": settings_to_dict(settings)}
     (out / "policy.json").write_text(json.dumps(meta, indent=2) + "\n")
