@@ -9,7 +9,6 @@ plotted without the simulator.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -22,6 +21,7 @@ import numpy as np
 from rlsar.config import Settings
 from rlsar.records import Scene, write_json
 from rlsar.session import StepEvent
+from rlsar.workers import single_threaded_children
 
 NO_FILTER = "random-nofilter"  # random planner without the maximum-gap filter (thesis §5.2)
 
@@ -119,9 +119,8 @@ def evaluate(
             if progress:
                 progress(i + 1, len(specs))
     else:
-        # spawn, not fork: the parent's numba thread pool does not survive a fork
-        context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with single_threaded_children() as context, \
+                ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             futures = [pool.submit(_run_round_args, (s, scene, settings, max_steps)) for s in specs]
             for i, future in enumerate(as_completed(futures)):
                 results.append(future.result())

@@ -11,11 +11,9 @@ stable-baselines3 and torch are the ``rl`` extra (``pip install 'rlsar[rl]'``).
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,25 +24,11 @@ from rlsar.errors import ConfigError
 from rlsar.planning.base import PlannerState
 from rlsar.planning.observation import N_TAGS, OBSERVATION_VERSION, action_to_setpoint, build_observation
 from rlsar.records import Scene
+from rlsar.workers import single_threaded_children
 
 SHIPPED_POLICY = Path(__file__).resolve().parent.parent / "data" / "policy.zip"
 MINIBATCH = 64  # thesis §4.2
 DEFAULT_SCENE_POOL = 256  # drawn scenes kept per training worker
-
-
-@contextlib.contextmanager
-def _environment(**values: str) -> Iterator[None]:
-    """Set environment variables for the processes started inside the block."""
-    old = {k: os.environ.get(k) for k in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def _sb3() -> Any:
@@ -100,7 +84,7 @@ def train(
     out.mkdir(parents=True, exist_ok=True)
     makers = [_make_env(scene, settings, max_steps, seed + i, scene_pool) for i in range(envs)]
     if envs > 1:  # spawn: the parent's numba thread pool does not survive a fork
-        with _environment(NUMBA_NUM_THREADS="1"):  # read by numba as each worker starts
+        with single_threaded_children():
             vec = SubprocVecEnv(makers, start_method="spawn")
     else:
         vec = DummyVecEnv(makers)
@@ -125,6 +109,9 @@ def train(
         EvalCallback(eval_env, n_eval_episodes=3, eval_freq=max(1, eval_every // envs),
                      log_path=str(out), deterministic=True, verbose=0),
     ])
+    import torch
+
+    torch.set_num_threads(1)  # the workers own the cores; the MLP updates are small
     model = sb3.PPO("MlpPolicy", vec, n_steps=max(MINIBATCH, n_steps // envs),
                     batch_size=MINIBATCH, seed=seed, verbose=0, device="cpu")
     with warnings.catch_warnings():  # a subprocess training env beside an in-process eval env
