@@ -23,3 +23,19 @@ def test_evaluate_two_rounds_writes_every_file(tmp_path):
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000, name
     report = (out / "report.md").read_text()
     assert "| random | 2 |" in report and "| spiral | 2 |" in report and "57.26" in report
+
+
+def test_random_scene_evaluation_gives_each_round_its_own_unseen_scene(tmp_path):
+    from rlsar.sim.scene import evaluation_scenes
+
+    a, b = evaluation_scenes(2, seed=5, n_tags=3)
+    assert [t.x for t in a.tags] != [t.x for t in b.tags]
+    assert [t.x for t in evaluation_scenes(1, seed=6, n_tags=3)[0].tags] == [t.x for t in b.tags]
+    out = tmp_path / "ev"
+    rc = main(["evaluate", "--scene", "random", "--planners", "spiral", "--rounds", "2",
+               "--max-steps", "1", "--workers", "1", "--seed", "5", "--out", str(out)])
+    assert rc == 0
+    data = json.loads((out / "results.json").read_text())
+    assert [r["scene"] for r in data["results"]] == ["random-5", "random-6"]
+    assert all(len(r["errors"]) == 15 for r in data["results"])
+    assert data["scene"] == "2 scenes (random-5 … random-6)"

@@ -56,7 +56,8 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
 
 @cli.command()
 @click.option("--scene", "scene_path", default="store", show_default=True,
-              help="scene.json, or a built-in scene name (store)")
+              help="scene.json, a built-in scene name (store), or random: "
+                   "a new random 15-tag scene per round")
 @click.option("--planners", default="random,spiral", show_default=True,
               help="comma-separated planner names")
 @click.option("--rounds", default=30, show_default=True, type=click.IntRange(min=1))
@@ -74,9 +75,10 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
     from rlsar.experiments.evaluate import evaluate as run_evaluation
     from rlsar.experiments.report import table
     from rlsar.planning.registry import make_planner
+    from rlsar.sim.scene import evaluation_scenes
 
     settings = load_settings(config_path)
-    scene = load_scene(scene_path)
+    scene = evaluation_scenes(rounds, seed) if scene_path == "random" else load_scene(scene_path)
     names = [p.strip() for p in planners.split(",") if p.strip()]
     if not names:
         raise click.BadParameter("give at least one planner", param_hint="--planners")

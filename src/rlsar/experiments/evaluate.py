@@ -78,6 +78,7 @@ def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int)
         "planner": spec.planner,
         "round": spec.index,
         "seed": spec.seed,
+        "scene": scene.extra.get("name", "scene"),
         "steps": ep.result.steps,
         "total_distance_m": ep.result.distance_m,
         "all_converged": ep.result.all_converged,
@@ -94,7 +95,7 @@ def _run_round_args(args: tuple[RoundSpec, Scene, Settings, int]) -> dict[str, A
 
 
 def evaluate(
-    scene: Scene,
+    scene: Scene | Sequence[Scene],
     settings: Settings,
     planners: Sequence[str],
     rounds: int,
@@ -105,31 +106,46 @@ def evaluate(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
-    """Run every round, write ``results.json``, ``report.md`` and the figures into ``out``."""
+    """Run every round, write ``results.json``, ``report.md`` and the figures into ``out``.
+
+    ``scene`` is one scene for every round, or one scene per round (round i
+    of every planner runs on scene i).
+    """
     from rlsar.experiments import figures, report
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = round_specs(planners, rounds, seed)
+    scenes = [scene] * rounds if isinstance(scene, Scene) else list(scene)
+    if len(scenes) != rounds:
+        raise ValueError(f"{rounds} rounds need {rounds} scenes, got {len(scenes)}")
     workers = workers or os.cpu_count() or 1
     results: list[dict[str, Any]] = []
     if workers == 1:
         for i, spec in enumerate(specs):
-            results.append(run_round(spec, scene, settings, max_steps))
+            results.append(run_round(spec, scenes[spec.index], settings, max_steps))
             if progress:
                 progress(i + 1, len(specs))
     else:
         with single_threaded_children() as context, \
                 ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = [pool.submit(_run_round_args, (s, scene, settings, max_steps)) for s in specs]
+            futures = [pool.submit(_run_round_args, (s, scenes[s.index], settings, max_steps))
+                       for s in specs]
             for i, future in enumerate(as_completed(futures)):
                 results.append(future.result())
                 if progress:
                     progress(i + 1, len(specs))
     results.sort(key=lambda r: (r["planner"], r["round"]))
     data = {"planners": list(planners), "rounds": rounds, "seed": seed, "max_steps": max_steps,
-            "scene": scene.extra.get("name", "scene"), "results": results}
+            "scene": _scene_label(scenes), "results": results}
     write_json(data, out / "results.json")
     written = figures.write_all(data, out)
     report.write_report(data, out / "report.md", written)
     return data
+
+
+def _scene_label(scenes: Sequence[Scene]) -> str:
+    names = [s.extra.get("name", "scene") for s in scenes]
+    if len(set(names)) == 1:
+        return str(names[0])
+    return f"{len(scenes)} scenes ({names[0]} … {names[-1]})"

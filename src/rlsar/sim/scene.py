@@ -122,6 +122,22 @@ def random_scene(
     )
 
 
+EVALUATION_STREAM = 0x5CE4E  # seeds evaluation scenes apart from every training draw
+
+
+def evaluation_scenes(count: int, seed: int, n_tags: int = 15) -> list[Scene]:
+    """``count`` random scenes for evaluation: scene i is drawn from its own seed (seed + i).
+
+    They come from a random stream of their own, so a policy trained on
+    generator draws (``ScanEnv``) has not seen them.
+    """
+    scenes = []
+    for i in range(count):
+        scene = random_scene(n_tags, rng=np.random.default_rng([EVALUATION_STREAM, seed + i]))
+        scenes.append(dataclasses.replace(scene, extra={**scene.extra, "name": f"random-{seed + i}"}))
+    return scenes
+
+
 def _top_of(box: dict[str, Any]) -> float:
     if box["kind"] == "sofa":
         return 0.45
