@@ -16,7 +16,8 @@ from rlsar.records import write_json
 @cli.command()
 @click.option("--scene", "scene_path", required=True,
               help="scene.json, or a built-in scene name (store)")
-@click.option("--planner", default="greedy", show_default=True, help="planner name")
+@click.option("--planner", default="ppo", show_default=True,
+              help="planner name (default: the shipped PPO policy)")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed")
 @click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0),
               help="planner steps after tau_init")
@@ -98,7 +99,8 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
 @cli.command()
 @click.option("--out", default="out/demo", show_default=True, type=click.Path(path_type=Path),
               help="folder for the results")
-@click.option("--planner", default="greedy", show_default=True, help="planner name")
+@click.option("--planner", default="ppo", show_default=True,
+              help="planner name (default: the shipped PPO policy)")
 @click.option("--seed", default=1, show_default=True, type=int)
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, thesis)")

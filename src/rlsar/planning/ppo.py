@@ -11,6 +11,7 @@ stable-baselines3 and torch are the ``rl`` extra (``pip install 'rlsar[rl]'``).
 
 from __future__ import annotations
 
+import functools
 import json
 import warnings
 from collections.abc import Callable
@@ -151,6 +152,12 @@ def _learning_curve(curve: list[tuple[int, float, float]], path: Path) -> None:
     plt.close(fig)
 
 
+@functools.lru_cache(maxsize=4)
+def _load_model(path: str, mtime_ns: int) -> Any:
+    """A policy loaded once per process (an evaluation worker runs many rounds with it)."""
+    return _sb3().PPO.load(path, device="cpu")
+
+
 class PPOPlanner:
     """A trained policy as a planner (``--planner ppo``): the eq. 3.14 state in, a setpoint out.
 
@@ -172,7 +179,7 @@ class PPOPlanner:
                 f"{path}: observation version {meta.get('observation_version')} does not match "
                 f"this rlsar ({OBSERVATION_VERSION}); retrain the policy")
         self.n_tags = int(meta.get("n_tags", N_TAGS))
-        self.model = _sb3().PPO.load(path, device="cpu")
+        self.model = _load_model(str(path.resolve()), path.stat().st_mtime_ns)
 
     def reset(self, settings: Settings, *, rng: np.random.Generator) -> None:
         """Nothing to prepare: the policy is deterministic."""
