@@ -124,3 +124,20 @@ def test_line_of_sight_tags_within_25_cm_after_tau_init_and_a_serpentine():
         if t.los:
             err = np.linalg.norm(np.subtract(est[t.epc].position, (t.x, t.y, t.z)))
             assert err < 0.25, (t.epc, err)
+
+
+def test_unreported_tags_keep_their_share_of_read_attempts():
+    from rlsar.sim.scanner import SimScanner
+    from rlsar.sim.scene import store_scene
+
+    scene = store_scene()
+    counts = []
+    for hide in ((), scene.epcs[:10]):
+        sim = SimScanner(scene, Settings(), rng=np.random.default_rng(2))
+        sim.stop_reporting(hide)
+        reads = sim.scan(tau_init(sim.settings.track)).reads
+        counts.append({e: int((reads.epc == e).sum()) for e in scene.epcs})
+    full, part = counts
+    assert all(part[e] == 0 for e in scene.epcs[:10])
+    for e in scene.epcs[10:]:  # the same share of the reader's time: about the same reads
+        assert abs(part[e] - full[e]) <= 4 * np.sqrt(full[e]) + 5, e

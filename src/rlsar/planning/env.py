@@ -15,6 +15,10 @@ With ``scene_pool = K`` the episodes draw from K scenes of the generator
 whose τ_init scans are simulated once and kept: a reset then copies a kept
 session and gives its reader fresh randomness, instead of scanning τ_init
 (about a third of the cost of training) again. ``K = 0`` scans every episode.
+
+The simulated reader stops reporting a tag once it is localized: the
+session would only discard those reads (the tag is frozen), so they are
+not simulated (:meth:`~rlsar.sim.scanner.SimScanner.stop_reporting`).
 """
 
 from __future__ import annotations
@@ -104,7 +108,13 @@ class ScanEnv(gym.Env):
                 self._pool[slot] = kept
             self.session = copy.deepcopy(kept)
             self.session.scanner.rng = np.random.default_rng(int(rng.integers(2**63)))
+        self._stop_reporting_localized()
         return self._obs(), {"distance_m": self.session.distance_m}
+
+    def _stop_reporting_localized(self) -> None:
+        s = self.session
+        assert s is not None
+        s.scanner.stop_reporting([e.epc for e in s.estimates if e.converged])
 
     def _begin(self, rng: np.random.Generator) -> Session:
         scene = self.fixed_scene or random_scene(self.n_tags, rng=rng,
@@ -121,6 +131,7 @@ class ScanEnv(gym.Env):
         s = self.session
         assert s is not None, "call reset() first"
         event = s.advance(action_to_setpoint(action, s.settings))
+        self._stop_reporting_localized()
         reward = -ALPHA * event.step_distance_m + BETA * scan_penalty(event.step_distance_m)
         terminated = s.all_converged
         truncated = not terminated and s.steps >= self.max_steps

@@ -10,7 +10,7 @@ succeeds with the readability t_r of eq. 4.1 of its simulated RSSI.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -51,6 +51,7 @@ class SimScanner:
         self._los = np.array([t.los for t in scene.tags], dtype=bool)
         self._epcs = np.array(scene.epcs, dtype=str)
         n = len(scene.tags)
+        self._unreported = np.zeros(n, dtype=bool)
         self._tag_offset = rng.uniform(0.0, 2.0 * math.pi, n)  # tag and cable phase θ
         sim = self.settings.sim
         self._channel_offset = rng.uniform(0.0, 2.0 * math.pi, FCC_CHANNELS_HZ.size)
@@ -86,6 +87,17 @@ class SimScanner:
         self._clock = motion.end_time + PAUSE_BETWEEN_SCANS_S
         return ScanLog(feedback, reads)
 
+    def stop_reporting(self, epcs: Iterable[str]) -> None:
+        """Report no more reads of these tags (the training env's localized ones).
+
+        They still take their share of the read attempts, as in the field; only
+        the reads a caller would discard are not simulated. Which reads the
+        other tags get is unchanged in distribution, not in the random draws.
+        """
+        index = {epc: i for i, epc in enumerate(self.scene.epcs)}
+        for epc in epcs:
+            self._unreported[index[epc]] = True
+
     def reads_on_path(self, t_knots: np.ndarray, xy_knots: np.ndarray) -> Reads:
         """Reads along a piecewise-linear path given by knot times [s] and positions [m].
 
@@ -107,6 +119,9 @@ class SimScanner:
         """Read attempts at times ``t`` from antenna positions ``xy``, each for a random tag."""
         n_tags = self._tags.shape[0]
         tag = self.rng.integers(0, n_tags, t.size) if n_tags else np.zeros(0, dtype=np.int64)
+        if self._unreported.any():
+            wanted = ~self._unreported[tag]
+            t, tag, xy = t[wanted], tag[wanted], xy[wanted]
         return self._reads(t, tag, xy)
 
     def _frequencies(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
