@@ -27,6 +27,8 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_hologram.py
 	$(PY) benchmarks/bench_localize.py
 	$(PY) benchmarks/bench_simulator.py
+	$(PY) benchmarks/bench_binning.py
+	$(PY) benchmarks/bench_env.py 600 10
 
 clean:
 	rm -rf $(VENV) out
