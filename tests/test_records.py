@@ -1,10 +1,12 @@
 import math
+import re
 
 import numpy as np
 import pytest
 
 from rlsar.errors import InputDataError
 from rlsar.records import (
+    FurnitureBox,
     Move,
     Reads,
     read_feedback,
@@ -86,10 +88,25 @@ def test_trajectory_and_scene_round_trip(tmp_path):
     assert read_trajectory(tmp_path / "t.json") == moves
     scene = scene_from_dict({"track": {"x": [0, 3], "y": [0, 2], "antenna_z": 2.4},
                              "tags": [{"epc": "A", "x": 1, "y": 1, "z": 0.5, "los": False}],
-                             "furniture": [{"kind": "shelf"}]})
+                             "furniture": [{"kind": "shelf", "x": [0, 1], "y": [1, 2], "z": [0, 1.5],
+                                            "levels": [0, 0.75, 1.5]}], "name": "tiny"})
     write_scene(scene, tmp_path / "s.json")
     again = read_scene(tmp_path / "s.json")
-    assert again == scene and again.tags[0].los is False and "furniture" in again.extra
+    assert again == scene and again.tags[0].los is False and again.extra == {"name": "tiny"}
+    assert again.furniture == (FurnitureBox((0.0, 1.0), (1.0, 2.0), (0.0, 1.5), "shelf", "",
+                                            (0.0, 0.75, 1.5)),)
+
+
+@pytest.mark.parametrize("furniture, message", [
+    ({"kind": "shelf"}, "furniture 1: missing key x"),
+    ([{"x": [0, 1], "y": [0, 1], "z": [1, 0]}], "furniture 1.z: 0.0 is below 1.0"),
+    ([{"x": [0, 1], "y": [0, 1], "z": [0, 1], "levels": ["a"]}], "levels must be a finite number"),
+])
+def test_bad_furniture_is_named(furniture, message):
+    data = {"tags": [{"epc": "A", "x": 1, "y": 1, "z": 0.5}],
+            "furniture": furniture if isinstance(furniture, list) else [furniture]}
+    with pytest.raises(InputDataError, match=re.escape(message)):
+        scene_from_dict(data, "s.json")
 
 
 @pytest.mark.parametrize(

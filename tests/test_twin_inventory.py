@@ -9,14 +9,14 @@ from rlsar.errors import InputDataError
 from rlsar.experiments.episode import run_episode
 from rlsar.inventory import _SCHEMA_V1, Inventory
 from rlsar.mapview import draw_map
-from rlsar.records import Scene, SceneTag, write_scene
+from rlsar.records import FurnitureBox, Scene, SceneTag, write_scene
 from rlsar.sar.localizer import TagEstimate
 from rlsar.sim.scene import settings_for_scene, store_scene
 from rlsar.twin import Twin, read_ply
 
 TINY = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2)),
-             extra={"furniture": [{"kind": "shelf", "x": [1.8, 2.2], "y": [1.1, 1.5],
-                                   "z": [0.0, 0.6], "levels": [0.0, 0.3, 0.6]}]})
+             furniture=(FurnitureBox((1.8, 2.2), (1.1, 1.5), (0.0, 0.6), "shelf",
+                                     levels=(0.0, 0.3, 0.6)),))
 
 
 def _entities(path):

@@ -31,11 +31,11 @@ def draw_map(
     ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec="0.3",
                                     label="track"))
     if scene is not None:
-        for box in scene.extra.get("furniture", []):
-            (fx0, fx1), (fy0, fy1) = box["x"], box["y"]
+        for box in scene.furniture:
+            (fx0, fx1), (fy0, fy1) = box.x, box.y
             ax.add_patch(mpatches.Rectangle((fx0, fy0), fx1 - fx0, fy1 - fy0, color="0.88",
                                             zorder=0))
-            ax.text((fx0 + fx1) / 2, (fy0 + fy1) / 2, box.get("kind", ""), ha="center",
+            ax.text((fx0 + fx1) / 2, (fy0 + fy1) / 2, box.kind, ha="center",
                     va="center", fontsize=7, color="0.5")
     if len(flown):
         ax.plot(flown[:, 0], flown[:, 1], color="#4c72b0", lw=1, alpha=0.8, label="antenna path")

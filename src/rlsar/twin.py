@@ -42,9 +42,9 @@ def furniture_cloud(scene: Scene, spacing: float = CLOUD_SPACING_M) -> tuple[np.
     gx, gy = np.meshgrid(fx, fy, indexing="ij")
     pts.append(np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)]))
     cols.append(np.tile((200, 200, 200), (gx.size, 1)))
-    for box in scene.extra.get("furniture", []):
-        (x0, x1), (y0, y1), (z0, z1) = box["x"], box["y"], box["z"]
-        levels = box.get("levels", [z1])
+    for box in scene.furniture:
+        (x0, x1), (y0, y1), (z0, z1) = box.x, box.y, box.z
+        levels = box.levels or (z1,)
         xs = np.arange(x0, x1 + 1e-9, spacing)
         ys = np.arange(y0, y1 + 1e-9, spacing)
         zs = np.arange(z0, z1 + 1e-9, spacing)
@@ -59,7 +59,7 @@ def furniture_cloud(scene: Scene, spacing: float = CLOUD_SPACING_M) -> tuple[np.
         faces.append(np.column_stack([a.ravel(), np.full(a.size, y1), b.ravel()]))  # back
         block = np.concatenate(faces)
         pts.append(block)
-        cols.append(np.tile(FURNITURE_RGB.get(box.get("kind"), (160, 160, 160)), (len(block), 1)))
+        cols.append(np.tile(FURNITURE_RGB.get(box.kind, (160, 160, 160)), (len(block), 1)))
     return np.concatenate(pts), np.concatenate(cols).astype(np.uint8)
 
 

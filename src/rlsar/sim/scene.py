@@ -1,8 +1,8 @@
 """Scenes: the thesis store (§4.3, Table 4.1), a seeded random generator, and their geometry.
 
-Furniture lives in the scene's ``furniture`` list (an extra key of
-``scene.json``): axis-aligned boxes with a ``kind`` (shelf, rack, sofa) and,
-for shelves, the heights of their boards. Line-of-sight tags sit on top
+Furniture is the scene's list of :class:`~rlsar.records.FurnitureBox`:
+axis-aligned boxes with a ``kind`` (shelf, rack, sofa) and, for shelves, the
+heights of their boards. Line-of-sight tags sit on top
 surfaces, rack bars, sofas and the floor; hidden (NLoS) tags sit in shelf
 compartments under a board.
 """
@@ -16,10 +16,23 @@ import numpy as np
 
 from rlsar.config import RegionConfig, Settings, TrackConfig
 from rlsar.errors import InputDataError
-from rlsar.records import Scene, SceneTag
+from rlsar.records import FurnitureBox, Scene, SceneTag
 from rlsar.sim.radio import Surface
 
 EPC_PREFIX = "E28068940000"  # 12 hex digits; a running number makes the other 12
+
+
+# Random scenes (sizes [m]): (kind, x extent, y extent, height), placed without overlap.
+RANDOM_FURNITURE = (("shelf", 1.0, 0.4, 1.5), ("shelf", 0.4, 1.0, 1.2), ("rack", 1.2, 0.1, 1.5),
+                    ("sofa", 0.8, 0.5, 0.85))
+PLACEMENT_TRIES = 200  # random placements tried per box before the last one is kept
+FURNITURE_GAP_M = 0.15  # [m] least gap between two random boxes
+WALL_GAP_M = 0.05  # [m] least gap between a random box and the track's edge
+FLOOR_MARGIN_M = 0.1  # [m] floor tags keep this far from the track's edge
+TAG_MARGIN_X_M = 0.05  # [m] a tag on a box keeps this far from its x edges
+TAG_MARGIN_Y_M = 0.02  # [m] and this far from its y edges
+RACK_LOWEST_M = 0.8  # [m] lowest tag on a rack's bar
+RACK_TOP_CLEARANCE_M = 0.05  # [m] highest tag on a rack: this far below its top
 
 
 def epc_for(index: int) -> str:
@@ -27,14 +40,12 @@ def epc_for(index: int) -> str:
     return f"{EPC_PREFIX}{index:012X}"
 
 
-STORE_FURNITURE: list[dict[str, Any]] = [
-    {"kind": "shelf", "name": "shelf-a", "x": [0.3, 1.3], "y": [1.55, 1.95], "z": [0.0, 1.5],
-     "levels": [0.0, 0.5, 1.0, 1.5]},
-    {"kind": "shelf", "name": "shelf-b", "x": [2.45, 2.85], "y": [0.3, 1.3], "z": [0.0, 1.2],
-     "levels": [0.0, 0.6, 1.2]},
-    {"kind": "rack", "name": "rack", "x": [0.6, 1.8], "y": [0.35, 0.45], "z": [0.0, 1.5]},
-    {"kind": "sofa", "name": "sofa", "x": [1.5, 2.3], "y": [1.0, 1.5], "z": [0.0, 0.85]},
-]
+STORE_FURNITURE = (
+    FurnitureBox((0.3, 1.3), (1.55, 1.95), (0.0, 1.5), "shelf", "shelf-a", (0.0, 0.5, 1.0, 1.5)),
+    FurnitureBox((2.45, 2.85), (0.3, 1.3), (0.0, 1.2), "shelf", "shelf-b", (0.0, 0.6, 1.2)),
+    FurnitureBox((0.6, 1.8), (0.35, 0.45), (0.0, 1.5), "rack", "rack"),
+    FurnitureBox((1.5, 2.3), (1.0, 1.5), (0.0, 0.85), "sofa", "sofa"),
+)
 
 # (x, y, z, los, item) — 11 line-of-sight and 4 hidden tags; 5 clothes, 10 other items.
 _STORE_TAGS = [
@@ -57,7 +68,8 @@ def store_scene() -> Scene:
         tags,
         track={"x": [0.0, 3.0], "y": [0.0, 2.0], "antenna_z": 2.4},
         region={"x": [0.0, 3.0], "y": [0.0, 2.0], "z": [0.0, 1.6]},
-        extra={"name": "thesis-store", "furniture": STORE_FURNITURE, "items": items},
+        extra={"name": "thesis-store", "items": items},
+        furniture=STORE_FURNITURE,
     )
 
 
@@ -87,29 +99,29 @@ def random_scene(
     if not 0 <= hidden_share <= 1:
         raise InputDataError(f"random scene: hidden_share must be in [0, 1], got {hidden_share}")
     furniture = _random_furniture(rng, track_x, track_y, height)
-    shelves = [f for f in furniture if f["kind"] == "shelf"]
-    others = [f for f in furniture if f["kind"] != "shelf"]
+    shelves = [f for f in furniture if f.kind == "shelf"]
     n_hidden = int(round(hidden_share * n_tags))
     tags: list[SceneTag] = []
     for i in range(n_tags):
         if i < n_hidden:
             shelf = shelves[rng.integers(len(shelves))]
-            levels = shelf["levels"][:-1]  # below the top board: inside a compartment
+            levels = shelf.levels[:-1]  # below the top board: inside a compartment
             z = float(levels[rng.integers(len(levels))])
             box, los = shelf, False
         else:
             choice = rng.integers(len(furniture) + 1)
             if choice == len(furniture):  # on the floor, in the open
-                x, y = rng.uniform(0.1, track_x - 0.1), rng.uniform(0.1, track_y - 0.1)
+                x = rng.uniform(FLOOR_MARGIN_M, track_x - FLOOR_MARGIN_M)
+                y = rng.uniform(FLOOR_MARGIN_M, track_y - FLOOR_MARGIN_M)
                 tags.append(SceneTag(epc_for(i + 1), round(x, 3), round(y, 3), 0.0, True))
                 continue
             box = furniture[choice]
-            z = _top_of(box)
+            z = box.top_m()
             los = True
-            if box in others and box["kind"] == "rack":
-                z = float(rng.uniform(0.8, box["z"][1] - 0.05))
-        x = rng.uniform(box["x"][0] + 0.05, box["x"][1] - 0.05)
-        y = rng.uniform(box["y"][0] + 0.02, box["y"][1] - 0.02)
+            if box.kind == "rack":  # anywhere on the hanging bar's height
+                z = float(rng.uniform(RACK_LOWEST_M, box.z[1] - RACK_TOP_CLEARANCE_M))
+        x = rng.uniform(box.x[0] + TAG_MARGIN_X_M, box.x[1] - TAG_MARGIN_X_M)
+        y = rng.uniform(box.y[0] + TAG_MARGIN_Y_M, box.y[1] - TAG_MARGIN_Y_M)
         tags.append(SceneTag(epc_for(i + 1), round(float(x), 3), round(float(y), 3),
                              round(z, 3), los))
     order = rng.permutation(n_tags)  # hidden tags are not always the first EPCs
@@ -118,7 +130,8 @@ def random_scene(
         tuple(tags),
         track={"x": [0.0, track_x], "y": [0.0, track_y], "antenna_z": antenna_z},
         region={"x": [0.0, track_x], "y": [0.0, track_y], "z": [0.0, height]},
-        extra={"name": "random", "furniture": furniture},
+        extra={"name": "random"},
+        furniture=furniture,
     )
 
 
@@ -138,32 +151,27 @@ def evaluation_scenes(count: int, seed: int, n_tags: int = 15) -> list[Scene]:
     return scenes
 
 
-def _top_of(box: dict[str, Any]) -> float:
-    if box["kind"] == "sofa":
-        return 0.45
-    return float(box["z"][1])
-
-
-def _random_furniture(rng, track_x, track_y, height):
-    """Four non-overlapping boxes inside the track area."""
-    specs = [("shelf", 1.0, 0.4, min(1.5, height)), ("shelf", 0.4, 1.0, min(1.2, height)),
-             ("rack", 1.2, 0.1, min(1.5, height)), ("sofa", 0.8, 0.5, 0.85)]
+def _random_furniture(rng: np.random.Generator, track_x: float, track_y: float,
+                      height: float) -> tuple[FurnitureBox, ...]:
+    """Four non-overlapping boxes inside the track area (sizes of ``RANDOM_FURNITURE``)."""
+    specs = [(kind, wx, wy, min(hz, height)) for kind, wx, wy, hz in RANDOM_FURNITURE]
     placed: list[dict[str, Any]] = []
     for kind, wx, wy, hz in specs:
         wx, wy = min(wx, 0.45 * track_x), min(wy, 0.45 * track_y)
-        for _ in range(200):
-            x0 = rng.uniform(0.05, track_x - wx - 0.05)
-            y0 = rng.uniform(0.05, track_y - wy - 0.05)
+        for _ in range(PLACEMENT_TRIES):
+            x0 = rng.uniform(WALL_GAP_M, track_x - wx - WALL_GAP_M)
+            y0 = rng.uniform(WALL_GAP_M, track_y - wy - WALL_GAP_M)
             box = {"kind": kind, "x": [round(x0, 3), round(x0 + wx, 3)],
                    "y": [round(y0, 3), round(y0 + wy, 3)], "z": [0.0, round(hz, 3)]}
-            if all(not _overlap(box, other, 0.15) for other in placed):
+            if all(not _overlap(box, other, FURNITURE_GAP_M) for other in placed):
                 break
         if kind == "shelf":
             n_levels = 3 if hz >= 1.0 else 2
             box["levels"] = [round(hz * k / n_levels, 3) for k in range(n_levels + 1)]
         box["name"] = f"{kind}-{len(placed) + 1}"
         placed.append(box)
-    return placed
+    return tuple(FurnitureBox(tuple(b["x"]), tuple(b["y"]), tuple(b["z"]), b["kind"], b["name"],
+                              tuple(b.get("levels", ()))) for b in placed)
 
 
 def _overlap(a, b, margin):
@@ -174,10 +182,10 @@ def _overlap(a, b, margin):
 def furniture_surfaces(scene: Scene) -> tuple[Surface, ...]:
     """Vertical sides of shelves and sofas, as reflectors for the multipath model."""
     out: list[Surface] = []
-    for box in scene.extra.get("furniture", []):
-        if box.get("kind") not in ("shelf", "sofa"):
+    for box in scene.furniture:
+        if box.kind not in ("shelf", "sofa"):
             continue
-        (x0, x1), (y0, y1), (z0, z1) = box["x"], box["y"], box["z"]
+        (x0, x1), (y0, y1), (z0, z1) = box.x, box.y, box.z
         out += [Surface(0, x0, (y0, y1), (z0, z1)), Surface(0, x1, (y0, y1), (z0, z1)),
                 Surface(1, y0, (x0, x1), (z0, z1)), Surface(1, y1, (x0, x1), (z0, z1))]
     return tuple(out)

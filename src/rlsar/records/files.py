@@ -1,0 +1,81 @@
+"""Atomic file writes, JSON files and the value checks every record reader shares."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from rlsar.errors import InputDataError
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _current_umask()
+
+
+@contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` and move it into place on success.
+
+    Nothing is half-written: on an error the temporary file is removed and
+    ``path`` is left as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_UMASK)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_json(data: Any, path: str | Path) -> None:
+    """Write JSON atomically; ``-`` writes to standard output."""
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    if str(path) == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def load_json(path: Path, what: str) -> Any:
+    """Parse a JSON file; a missing, unreadable or invalid file is one :class:`InputDataError`."""
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputDataError(f"{path}: {what} file not found") from None
+    except OSError as exc:
+        raise InputDataError(f"{path}: cannot read {what} ({exc.strerror})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputDataError(f"{path}: not valid JSON ({exc})") from None
+
+
+def is_finite_number(value: Any) -> bool:
+    """Whether ``value`` is an int or float (not a bool) with a finite value."""
+    return (not isinstance(value, bool) and isinstance(value, int | float)
+            and math.isfinite(value))
+
+
+def finite_number(path: Path, where: str, key: str, value: Any) -> float:
+    """``value`` as a float, or an :class:`InputDataError` naming file, place and key."""
+    if not is_finite_number(value):
+        raise InputDataError(f"{path}: {where}: {key} must be a finite number, got {value!r}")
+    return float(value)

@@ -1,0 +1,98 @@
+"""A recorded session folder: the two tables (plus trajectory and scene), written live or at once."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+
+from rlsar.errors import InputDataError
+from rlsar.records.scene import Scene, write_scene
+from rlsar.records.tables import (
+    FEEDBACK_COLUMNS,
+    READ_COLUMNS,
+    Reads,
+    ScanLog,
+    read_feedback,
+    read_reads,
+    write_feedback,
+    write_reads,
+)
+from rlsar.records.trajectory import Move, write_trajectory
+
+
+class LogAppender:
+    """Appends feedback rows and reads to ``feedback.csv`` and ``measurements.csv`` as they come.
+
+    Each call writes and flushes at once, so a crash loses nothing already
+    received; the files are the formats of docs/formats.md and read back with
+    :func:`read_scan_dir`.
+    """
+
+    def __init__(self, directory: str | Path) -> None:
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        self._files = []
+        self._writers = []
+        for name, header in (("feedback.csv", FEEDBACK_COLUMNS),
+                             ("measurements.csv", (*READ_COLUMNS, "antenna"))):
+            path = directory / name
+            new = not path.exists() or path.stat().st_size == 0
+            fh = path.open("a", newline="")
+            writer = csv.writer(fh)
+            if new:
+                writer.writerow(header)
+                fh.flush()
+            self._files.append(fh)
+            self._writers.append(writer)
+
+    def feedback(self, rows: Sequence[Sequence[float]]) -> None:
+        """Append (t, x, y) rows."""
+        self._writers[0].writerows([[repr(float(v)) for v in r] for r in rows])
+        self._files[0].flush()
+
+    def reads(self, reads: Reads) -> None:
+        """Append a batch of reads."""
+        self._writers[1].writerows(
+            [repr(float(t)), str(e), repr(float(s)), repr(float(p)), repr(float(f)), int(a)]
+            for t, e, s, p, f, a in zip(reads.t, reads.epc, reads.rssi_dbm, reads.phase_rad,
+                                        reads.frequency_hz, reads.antenna, strict=True))
+        self._files[1].flush()
+
+    def close(self) -> None:
+        """Close both files."""
+        for fh in self._files:
+            fh.close()
+
+
+def write_scan_dir(
+    directory: str | Path,
+    log: ScanLog,
+    trajectory: Sequence[Move] | None = None,
+    scene: Scene | None = None,
+) -> None:
+    """Write a recorded session in the formats of docs/formats.md in one folder."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    write_reads(log.reads, directory / "measurements.csv")
+    write_feedback(log.feedback, directory / "feedback.csv")
+    if trajectory is not None:
+        write_trajectory(trajectory, directory / "trajectory.json")
+    if scene is not None:
+        write_scene(scene, directory / "scene.json")
+
+
+def read_scan_dir(directory: str | Path) -> ScanLog:
+    """Read ``measurements`` and ``feedback`` (CSV or Parquet) from a recorded folder."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise InputDataError(f"{directory}: not a folder")
+
+    def find(stem: str) -> Path:
+        for suffix in (".csv", ".parquet", ".pq"):
+            candidate = directory / f"{stem}{suffix}"
+            if candidate.exists():
+                return candidate
+        raise InputDataError(f"{directory}: no {stem}.csv or {stem}.parquet in it")
+
+    return ScanLog(read_feedback(find("feedback")), read_reads(find("measurements")))
