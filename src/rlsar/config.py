@@ -19,6 +19,7 @@ from rlsar.errors import ConfigError, TrackError
 Span = tuple[float, float]
 SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
 BOUND_TOLERANCE_M = 1e-9  # [m] rounding allowance at the track ends
+DEFAULT_MAX_STEPS = 20  # planner steps after τ_init before a session stops (thesis §6.1)
 
 
 def _span(lo: float, hi: float) -> Span:

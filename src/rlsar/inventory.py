@@ -188,7 +188,7 @@ class Inventory:
                               "FROM estimates ORDER BY t, id")
         names = [d[0] for d in cur.description]
         rows = cur.fetchall()
-        fh = sys.stdout if str(out) == "-" else open(out, "w", newline="")  # noqa: SIM115
+        fh = sys.stdout if str(out) == "-" else open(out, "w", newline="")
         try:
             writer = csv.writer(fh)
             writer.writerow(names)

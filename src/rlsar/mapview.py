@@ -8,13 +8,13 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.patches as mpatches  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.patches as mpatches
+import matplotlib.pyplot as plt
+import numpy as np
 
-from rlsar.config import Settings  # noqa: E402
-from rlsar.records import Scene  # noqa: E402
-from rlsar.sar.localizer import TagEstimate  # noqa: E402
+from rlsar.config import Settings
+from rlsar.records import Scene
+from rlsar.sar.localizer import TagEstimate
 
 
 def draw_map(

@@ -15,29 +15,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
-from rlsar.config import Settings
+from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.errors import RlsarError
 from rlsar.planning.base import Planner, PlannerState
 from rlsar.planning.paths import tau_init
-from rlsar.records import Move, ScanLog
+from rlsar.records import Move, ScanLog, path_length_m
 from rlsar.sar.localizer import Localizer, TagEstimate
-
-DEFAULT_MAX_STEPS = 20  # planner steps after τ_init (thesis §6.1)
-
-
-class Scanner(Protocol):
-    """The whole device interface the loop needs (DESIGN.md)."""
-
-    @property
-    def position(self) -> tuple[float, float]:
-        """Current antenna (x, y) [m]."""
-
-    def scan(self, trajectory: Sequence[Move]) -> ScanLog:
-        """Fly the trajectory from the current position, reading where flagged."""
+from rlsar.scanner import Scanner
 
 
 @dataclass(frozen=True)
@@ -182,7 +169,7 @@ class Session:
         start = self.scanner.position
         log = self.scanner.scan(trajectory)
         path = (start, *[(m.x, m.y) for m in trajectory])
-        length = float(np.hypot(*np.diff(np.asarray(path), axis=0).T).sum())
+        length = path_length_m(path)
         self.distance_m += length
         current = self.localizer.update(log)
         for e in current:

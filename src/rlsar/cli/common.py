@@ -6,13 +6,24 @@ from pathlib import Path
 
 import click
 
+from rlsar.config import DEFAULT_MAX_STEPS
+
 EXIT_BAD_INPUT = 2
 
 
-def output_options(fn):  # noqa: ANN001, ANN202 - a click decorator
+db_option = click.option("--db", "db_path", type=click.Path(path_type=Path),
+                         help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")
+
+
+def max_steps_option(minimum: int = 0):
+    """--max-steps: planner steps after τ_init (default: the thesis' 20)."""
+    return click.option("--max-steps", default=DEFAULT_MAX_STEPS, show_default=True,
+                        type=click.IntRange(min=minimum), help="planner steps after τ_init")
+
+
+def output_options(fn):
     """--twin, --twin-live and --db, shared by every session command."""
-    fn = click.option("--db", "db_path", type=click.Path(path_type=Path),
-                      help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")(fn)
+    fn = db_option(fn)
     fn = click.option("--no-db", is_flag=True, help="do not write the inventory")(fn)
     fn = click.option("--camera", is_flag=True,
                       help="build the twin's cloud from a RealSense camera (extra: camera)")(fn)
@@ -27,7 +38,7 @@ def output_options(fn):  # noqa: ANN001, ANN202 - a click decorator
 class SessionOutputs:
     """The twin and the inventory of one session command, as listeners."""
 
-    def __init__(self, settings, scene, *, twin_path, twin_live, db_path, no_db,  # noqa: ANN001
+    def __init__(self, settings, scene, *, twin_path, twin_live, db_path, no_db,
                  command: str, planner: str | None = None, source: str | None = None,
                  cloud_path: Path | None = None, camera: bool = False) -> None:
         self.listeners: list = []
@@ -55,7 +66,7 @@ class SessionOutputs:
                                                    settings=settings_to_dict(settings))
             self.listeners.append(InventoryRecorder(self.inventory, self.run_id))
 
-    def finish(self, estimates, distance_m=None, all_converged=None) -> list[str]:  # noqa: ANN001
+    def finish(self, estimates, distance_m=None, all_converged=None) -> list[str]:
         """Close the run in the inventory and the twin; returns the EPCs flagged as moved."""
         moved: list[str] = []
         if self.inventory is not None:
@@ -88,7 +99,7 @@ def one_line(text: str) -> str:
     return " ".join(text.split())
 
 
-def echo_progress(event) -> None:  # noqa: ANN001 - a StepEvent
+def echo_progress(event) -> None:
     """Print one progress line per scan on standard error."""
     from rlsar.experiments.episode import progress_line
 

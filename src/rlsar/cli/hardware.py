@@ -6,12 +6,19 @@ from pathlib import Path
 
 import click
 
-from rlsar.cli.common import SessionOutputs, cli, echo_progress, output_options, parse_targets
+from rlsar.cli.common import (
+    SessionOutputs,
+    cli,
+    echo_progress,
+    max_steps_option,
+    output_options,
+    parse_targets,
+)
 from rlsar.config import load_settings
 from rlsar.records import write_json
 
 
-def _open_track(url: str, settings):  # noqa: ANN001, ANN202
+def _open_track(url: str, settings):
     """A connected GrblTrack; ``emulator[?scale=N]`` starts the built-in grbl emulator."""
     from urllib.parse import parse_qs, urlparse
 
@@ -29,8 +36,8 @@ def _open_track(url: str, settings):  # noqa: ANN001, ANN202
     return track, emulator
 
 
-def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,  # noqa: ANN001
-                   record: Path | None):  # noqa: ANN202
+def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,
+                   record: Path | None):
     import numpy as np
 
     from rlsar.devices.readers import open_reader
@@ -88,7 +95,7 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
 @click.option("--scene", "scene_path", help="scene: the sim reader's tags, and truth for errors")
 @click.option("--planner", default="greedy", show_default=True)
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
-@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0))
+@max_steps_option()
 @click.option("--record", type=click.Path(path_type=Path), help="folder for every row, as it arrives")
 @click.option("--config", "config_path", default="calibrated", show_default=True)
 @click.option("--seed", default=0, type=int)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from rlsar.cli.common import cli
+from rlsar.cli.common import cli, db_option
 
 
 @cli.group()
@@ -15,12 +15,8 @@ def inventory() -> None:
     """The inventory map: runs, tags and their estimates over time."""
 
 
-_DB_OPTION = click.option("--db", "db_path", type=click.Path(path_type=Path),
-                          help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")
-
-
 @inventory.command("list")
-@_DB_OPTION
+@db_option
 def inventory_list(db_path: Path | None) -> None:
     """Every known tag, its latest converged position, and whether it moved."""
     from rlsar.inventory import Inventory
@@ -38,7 +34,7 @@ def inventory_list(db_path: Path | None) -> None:
 
 @inventory.command("show")
 @click.argument("epc")
-@_DB_OPTION
+@db_option
 def inventory_show(epc: str, db_path: Path | None) -> None:
     """The estimate history of one tag."""
     from rlsar.inventory import Inventory
@@ -59,7 +55,7 @@ def inventory_show(epc: str, db_path: Path | None) -> None:
 
 @inventory.command("export")
 @click.option("--csv", "csv_out", required=True, help="CSV path, or - for stdout")
-@_DB_OPTION
+@db_option
 def inventory_export(csv_out: str, db_path: Path | None) -> None:
     """Every stored estimate as CSV."""
     from rlsar.inventory import Inventory

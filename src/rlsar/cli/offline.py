@@ -8,7 +8,7 @@ import click
 
 from rlsar.cli.common import SessionOutputs, cli, output_options, parse_targets
 from rlsar.config import load_settings
-from rlsar.records import ScanLog, read_feedback, read_reads, write_json
+from rlsar.records import ScanLog, path_length_m, read_feedback, read_reads, write_json
 
 
 @cli.command()
@@ -33,17 +33,15 @@ def localize(measurements: Path, feedback: Path, config_path: Path | None,
     _localize_offline(log, settings, target_list, outputs, json_out)
 
 
-def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -> None:  # noqa: ANN001
+def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -> None:
     """One localization of a whole recorded log, shown to the twin and the inventory as one scan."""
-    import numpy as np
-
     from rlsar.sar.localizer import Localizer
     from rlsar.session import StepEvent
 
     localizer = Localizer(settings, targets)
     estimates = localizer.update(log)
     path = tuple(zip(log.feedback.x.tolist(), log.feedback.y.tolist(), strict=True))
-    length = float(np.hypot(np.diff(log.feedback.x), np.diff(log.feedback.y)).sum())
+    length = path_length_m(path)
     event = StepEvent(0, (), path, log, tuple(estimates), length, length)
     for listener in outputs.listeners:
         listener(event)

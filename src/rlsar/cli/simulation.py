@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from rlsar.cli.common import SessionOutputs, cli, echo_progress, output_options
+from rlsar.cli.common import SessionOutputs, cli, echo_progress, max_steps_option, output_options
 from rlsar.config import load_settings
 from rlsar.planning.ppo import DEFAULT_SCENE_POOL
 from rlsar.records import write_json
@@ -19,8 +19,7 @@ from rlsar.records import write_json
 @click.option("--planner", default="ppo", show_default=True,
               help="planner name (default: the shipped PPO policy)")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed")
-@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0),
-              help="planner steps after tau_init")
+@max_steps_option()
 @click.option("--record", type=click.Path(path_type=Path),
               help="folder for measurements, feedback, trajectory and scene files")
 @click.option("--config", "config_path", default="calibrated", show_default=True,
@@ -63,7 +62,7 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
               help="comma-separated planner names")
 @click.option("--rounds", default=30, show_default=True, type=click.IntRange(min=1))
 @click.option("--seed", default=0, show_default=True, type=int, help="seed of the first round")
-@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=0))
+@max_steps_option()
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, thesis)")
 @click.option("--workers", type=click.IntRange(min=1), help="processes (default: every core)")
@@ -154,7 +153,7 @@ def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
 @click.option("--envs", type=click.IntRange(min=1), help="parallel environments (default: cores)")
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--scene", "scene_path", help="train on one scene (default: a random scene per episode)")
-@click.option("--max-steps", default=20, show_default=True, type=click.IntRange(min=1))
+@max_steps_option(1)
 @click.option("--scene-pool", default=DEFAULT_SCENE_POOL, show_default=True, type=click.IntRange(min=0),
               help="drawn scenes kept with their tau_init scan, per worker (0: scan every episode)")
 @click.option("--config", "config_path", default="calibrated", show_default=True)

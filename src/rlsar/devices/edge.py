@@ -31,12 +31,15 @@ from urllib.parse import urlparse
 import numpy as np
 
 from rlsar.errors import LinkError, RlsarError
-from rlsar.records import Feedback, LogAppender, Move, Reads, ScanLog, trajectory_to_list
+from rlsar.records import LogAppender, Move, Reads, ScanLog, trajectory_to_list
+from rlsar.scanner import LiveScanner
 
 PROTOCOL_VERSION = 1
 HEARTBEAT_S = 1.0  # [s] edge heartbeat while a scan runs
 TIMEOUT_S = 5.0  # [s] silence after which the server gives the edge up
 CHUNK_S = 0.25  # [s] the edge batches rows this long before sending
+POLL_MS = 200  # [ms] the serve loop looks at its stop flag at least this often
+CLOSE_WAIT_S = 5.0  # [s] close() waits this long for a scan being served to end
 
 
 def _zmq() -> Any:
@@ -137,7 +140,7 @@ class EdgeAgent:
         poller = zmq.Poller()
         poller.register(self.sock, zmq.POLLIN)
         while not self._stop.is_set():
-            if not dict(poller.poll(200)):
+            if not dict(poller.poll(POLL_MS)):
                 continue
             ident, raw = self.sock.recv_multipart()
             try:
@@ -182,13 +185,15 @@ class EdgeAgent:
                 finished = events.get(timeout=CHUNK_S) is None
             except queue.Empty:
                 pass
-            log = self.scanner.partial() if hasattr(self.scanner, "partial") else None
+            log = self.scanner.partial() if isinstance(self.scanner, LiveScanner) else None
             if log is not None:
                 sent_fb, sent_reads = self._send_new(ident, log, sent_fb, sent_reads)
             if time.monotonic() - last_beat >= HEARTBEAT_S:
                 self._send(ident, {"type": "heartbeat"})
                 last_beat = time.monotonic()
-        final = result.get("log") or (getattr(self.scanner, "partial", lambda: None)())
+        final = result.get("log")
+        if final is None and isinstance(self.scanner, LiveScanner):
+            final = self.scanner.partial()
         if final is not None:
             self._send_new(ident, final, sent_fb, sent_reads)
         if "error" in result:
@@ -212,7 +217,7 @@ class EdgeAgent:
     def close(self) -> None:
         """Stop serving (waiting for a serving thread to leave) and release the socket."""
         self._stop.set()
-        self._idle.wait(timeout=5)
+        self._idle.wait(timeout=CLOSE_WAIT_S)
         self.sock.close(0)
         if self.auth is not None:
             self.auth.stop()
@@ -295,8 +300,7 @@ class EdgeScanner:
         out = LogAppender(self.record) if self.record is not None else None
 
         def log() -> ScanLog:
-            fb = np.array(rows, dtype=np.float64).reshape(-1, 3)
-            return ScanLog(Feedback(fb[:, 0], fb[:, 1], fb[:, 2]), Reads.concat(parts))
+            return ScanLog.from_parts(rows, parts)
 
         try:
             while True:

@@ -83,7 +83,7 @@ def parse_status(line: str, wco_mm: tuple[float, float, float] | None) -> tuple[
     return Status(m.group(1).split(":")[0], pos), wco_mm  # type: ignore[arg-type]
 
 
-def open_serial(url: str, timeout_s: float = 0.05):  # noqa: ANN201 - a serial.Serial
+def open_serial(url: str, timeout_s: float = 0.05):
     """Open ``serial:///dev/ttyACM0?baud=115200`` or any pyserial URL (``loop://``, ``socket://``)."""
     try:
         import serial

@@ -12,7 +12,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 from urllib.parse import urlparse
 
 import numpy as np
@@ -33,6 +33,14 @@ class Reader(Protocol):
 
     def stop(self) -> None:
         """Stop reading (idempotent)."""
+
+
+@runtime_checkable
+class PositionFedReader(Protocol):
+    """A reader that must be told where the antenna is (the hardware-in-the-loop ``sim``)."""
+
+    def observe(self, t: float, x: float, y: float) -> None:
+        """A feedback row of the track: time [s] and antenna (x, y) [m]."""
 
 
 def _epc_text(epc: Any) -> str:
@@ -82,7 +90,7 @@ class ThingMagicReader:
             self._reader.set_hop_table(self.hop_table_khz)
             self._reader.set_read_plan([self.antenna], "GEN2", read_power=self.read_power_cdbm)
             self._reader.start_reading(self._on_tag)
-        except Exception as exc:  # noqa: BLE001 - the vendor raises bare exceptions
+        except Exception as exc:
             raise ReaderError(f"ThingMagic reader {self.uri}: {exc}") from None
 
     def convert(self, tag: Any) -> Reads:
@@ -101,7 +109,7 @@ class ThingMagicReader:
         if self._reader is not None:
             try:
                 self._reader.stop_reading()
-            except Exception:  # noqa: BLE001, S110 - stopping must not raise
+            except Exception:
                 pass
             self._reader = None
 
@@ -176,7 +184,7 @@ class LlrpReader:
             self._client = LLRPReaderClient(self.host, self.port, config)
             self._client.add_tag_report_callback(self._on_report)
             self._client.connect()
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             raise ReaderError(f"LLRP reader {self.host}:{self.port}: {exc}") from None
 
     def _on_report(self, _reader: Any, reports: Sequence[dict[str, Any]]) -> None:
@@ -190,7 +198,7 @@ class LlrpReader:
         if self._client is not None:
             try:
                 self._client.disconnect()
-            except Exception:  # noqa: BLE001, S110
+            except Exception:
                 pass
             self._client = None
 

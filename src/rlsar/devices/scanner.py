@@ -13,12 +13,10 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from rlsar.devices.grbl import GrblTrack
-from rlsar.devices.readers import Reader
+from rlsar.devices.readers import PositionFedReader, Reader
 from rlsar.errors import RlsarError, TrackError
-from rlsar.records import Feedback, LogAppender, Move, Reads, ScanLog
+from rlsar.records import LogAppender, Move, Reads, ScanLog
 
 
 class ScanAborted(TrackError):
@@ -54,9 +52,7 @@ class HardwareScanner:
     def partial(self) -> ScanLog:
         """What the scan in progress (or the last one) has recorded so far."""
         with self._lock:
-            fb = np.array(self._fb_rows, dtype=np.float64).reshape(-1, 3)
-            reads = Reads.concat(list(self._read_parts))
-        return ScanLog(Feedback(fb[:, 0], fb[:, 1], fb[:, 2]), reads)
+            return ScanLog.from_parts(self._fb_rows, list(self._read_parts))
 
     def scan(self, trajectory: Sequence[Move]) -> ScanLog:
         """Fly the moves, reading where flagged; on a fault raise ScanAborted with what was kept."""
@@ -82,14 +78,12 @@ class HardwareScanner:
                 fb_rows.append((t, x, y))
                 if out is not None:
                     out.feedback([(t, x, y)])
-            observe = getattr(self.reader, "observe", None)
-            if observe is not None:
-                observe(t, x, y)
+            if isinstance(self.reader, PositionFedReader):
+                self.reader.observe(t, x, y)
 
         def log() -> ScanLog:
             with self._lock:
-                fb = np.array(fb_rows, dtype=np.float64).reshape(-1, 3)
-                return ScanLog(Feedback(fb[:, 0], fb[:, 1], fb[:, 2]), Reads.concat(read_parts))
+                return ScanLog.from_parts(fb_rows, read_parts)
 
         self.reader.start(on_reads)
         try:

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from rlsar.config import Settings
+from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.errors import InputDataError
 from rlsar.planning.registry import make_planner
 from rlsar.records import Scene, read_scene, write_scan_dir
@@ -87,7 +87,7 @@ def run_episode(
     planner_name: str,
     seed: int,
     *,
-    max_steps: int = 20,
+    max_steps: int = DEFAULT_MAX_STEPS,
     listeners: Sequence[Listener] = (),
     keep_events: bool = True,
     record: str | Path | None = None,

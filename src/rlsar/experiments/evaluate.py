@@ -19,11 +19,12 @@ from typing import Any
 import numpy as np
 
 from rlsar.config import Settings
+from rlsar.experiments import figures, report
+from rlsar.experiments.episode import run_episode
+from rlsar.experiments.results import NO_FILTER, Evaluation, RoundResult
 from rlsar.records import Scene, write_json
-from rlsar.session import StepEvent
+from rlsar.session import DEFAULT_MAX_STEPS, StepEvent
 from rlsar.workers import single_threaded_children
-
-NO_FILTER = "random-nofilter"  # random planner without the maximum-gap filter (thesis §5.2)
 
 
 @dataclass(frozen=True)
@@ -43,10 +44,8 @@ def round_specs(planners: Sequence[str], rounds: int, seed: int) -> list[RoundSp
     return specs
 
 
-def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int) -> dict[str, Any]:
+def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int) -> RoundResult:
     """Run one round and reduce it to numbers (see :func:`evaluate`)."""
-    from rlsar.experiments.episode import run_episode
-
     truth = {t.epc: np.array([t.x, t.y, t.z]) for t in scene.tags}
     planner = spec.planner
     if planner == NO_FILTER:
@@ -74,23 +73,23 @@ def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int)
                      listeners=[on_event], keep_events=False,
                      session_hook=lambda session: session_localizer.append(session.localizer))
     errors = ep.errors()
-    return {
-        "planner": spec.planner,
-        "round": spec.index,
-        "seed": spec.seed,
-        "scene": scene.extra.get("name", "scene"),
-        "steps": ep.result.steps,
-        "total_distance_m": ep.result.distance_m,
-        "all_converged": ep.result.all_converged,
-        "converged": int(sum(e.converged for e in ep.result.estimates)),
-        "errors": errors.tolist(),
-        "los": [t.los for t in scene.tags],
-        "curve": curve,
-        "metrics": metrics,
-    }
+    return RoundResult(
+        planner=spec.planner,
+        round=spec.index,
+        seed=spec.seed,
+        scene=scene.extra.get("name", "scene"),
+        steps=ep.result.steps,
+        total_distance_m=ep.result.distance_m,
+        all_converged=ep.result.all_converged,
+        converged=int(sum(e.converged for e in ep.result.estimates)),
+        errors=errors.tolist(),
+        los=[t.los for t in scene.tags],
+        curve=curve,
+        metrics=metrics,
+    )
 
 
-def _run_round_args(args: tuple[RoundSpec, Scene, Settings, int]) -> dict[str, Any]:
+def _run_round_args(args: tuple[RoundSpec, Scene, Settings, int]) -> RoundResult:
     return run_round(*args)
 
 
@@ -102,17 +101,15 @@ def evaluate(
     seed: int,
     out: str | Path,
     *,
-    max_steps: int = 20,
+    max_steps: int = DEFAULT_MAX_STEPS,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
-) -> dict[str, Any]:
+) -> Evaluation:
     """Run every round, write ``results.json``, ``report.md`` and the figures into ``out``.
 
     ``scene`` is one scene for every round, or one scene per round (round i
     of every planner runs on scene i).
     """
-    from rlsar.experiments import figures, report
-
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = round_specs(planners, rounds, seed)
@@ -120,7 +117,7 @@ def evaluate(
     if len(scenes) != rounds:
         raise ValueError(f"{rounds} rounds need {rounds} scenes, got {len(scenes)}")
     workers = workers or os.cpu_count() or 1
-    results: list[dict[str, Any]] = []
+    results: list[RoundResult] = []
     if workers == 1:
         for i, spec in enumerate(specs):
             results.append(run_round(spec, scenes[spec.index], settings, max_steps))
@@ -135,10 +132,9 @@ def evaluate(
                 results.append(future.result())
                 if progress:
                     progress(i + 1, len(specs))
-    results.sort(key=lambda r: (r["planner"], r["round"]))
-    data = {"planners": list(planners), "rounds": rounds, "seed": seed, "max_steps": max_steps,
-            "scene": _scene_label(scenes), "results": results}
-    write_json(data, out / "results.json")
+    results.sort(key=lambda r: (r.planner, r.round))
+    data = Evaluation(list(planners), rounds, seed, max_steps, _scene_label(scenes), results)
+    write_json(data.to_json(), out / "results.json")
     written = figures.write_all(data, out)
     report.write_report(data, out / "report.md", written)
     return data

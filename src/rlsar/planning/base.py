@@ -10,6 +10,8 @@ import numpy as np
 from rlsar.config import Settings
 from rlsar.sar.localizer import TagEstimate
 
+MIN_SCAN_M = 0.5  # [m] scans shorter than this are penalised (thesis eq. 3.16)
+
 
 @dataclass(frozen=True)
 class PlannerState:

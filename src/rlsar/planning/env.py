@@ -29,7 +29,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rlsar.config import Settings, load_settings
+from rlsar.config import DEFAULT_MAX_STEPS, Settings, load_settings
+from rlsar.planning.base import MIN_SCAN_M
 from rlsar.planning.observation import (
     N_TAGS,
     action_to_setpoint,
@@ -43,7 +44,6 @@ from rlsar.sim.scene import random_scene, settings_for_scene
 
 ALPHA = 1.0 / 180.0  # thesis footnote 6
 BETA = 1.0
-MIN_SCAN_M = 0.5  # [m] eq. 3.16
 SUCCESS_REWARD = 1.0
 LIMIT_PENALTY = -1.0
 
@@ -69,7 +69,7 @@ class ScanEnv(gym.Env):
 
     def __init__(self, scene: Scene | None = None, *, n_tags: int = 15,
                  hidden_share: float = 4 / 15, settings: Settings | None = None,
-                 max_steps: int = 20, scene_pool: int = 0) -> None:
+                 max_steps: int = DEFAULT_MAX_STEPS, scene_pool: int = 0) -> None:
         super().__init__()
         self.fixed_scene = scene
         self.n_tags = n_tags

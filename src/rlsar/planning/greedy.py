@@ -5,8 +5,9 @@ by the expected gain in the unconverged tags' information per metre flown,
 and takes the best. The gain of a scan for one tag is the trace-normalised
 growth of its horizontal Fisher information, the matrix AᵀA of the DoP
 (eq. 3.11–3.12), from the reads the scan is expected to give: points along
-the segment every ``SAMPLE_M``, each weighted by the reader antenna's
-pattern toward the tag's estimate (tags far off boresight are read rarely).
+``SAMPLES_PER_SCAN`` points evenly along the segment, each weighted by the
+reader antenna's cos^q pattern (q from the beamwidth, as the simulator's)
+toward the tag's estimate (tags far off boresight are read rarely).
 An axis of a tag's confidence interval that is still too wide (eq. 3.13)
 adds the well-lit aperture the scan would add *along that axis*, since the
 interval shrinks when new aperture extends around the tag in that
@@ -20,14 +21,18 @@ import math
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.planning.base import PlannerState
+from rlsar.planning.base import MIN_SCAN_M, PlannerState
+from rlsar.sim.radio import pattern_exponent
 
-SAMPLE_M = 0.05  # [m] spacing of the predicted reads along a candidate segment
+SAMPLES_PER_SCAN = 12  # predicted read positions along a candidate segment
 CANDIDATE_STEP_M = 0.25  # [m] spacing of the candidate setpoint grid
-MIN_LENGTH_M = 0.5  # [m] scans shorter than this cost as much as this (thesis eq. 3.16)
-PATTERN_EXPONENT = 3.5  # cos^q read-density model (a 70° beam)
 READS_PER_M = 600.0  # expected reads per metre close to a tag: 400 reads/s shared, 16.7 mm/s
 REVISIT_M = 0.15  # [m] aperture within this of flown ground adds little new information
+REVISIT_FLOOR = 0.2  # weight of aperture right over ground already flown (1 for new ground)
+MAX_DOP_GAIN = 10.0  # cap of a scan's DoP gain, in units of the DoP bound
+MAX_INTERVAL_EXCESS = 5.0  # cap of an interval's width, in units of its bound
+UNSEEN_DOP_FACTOR = 10.0  # a tag without a DoP counts as this many DoP bounds
+Z_APERTURE_SHARE = 0.5  # share of a scan's lit aperture that narrows c_z (any direction helps)
 
 
 class GreedyPlanner:
@@ -62,7 +67,7 @@ class GreedyPlanner:
                            min(max(e.position[1], track.y[0]), track.y[1])] for e in todo])
         candidates = np.vstack([self._candidates, extra])
         length = np.linalg.norm(candidates - antenna, axis=1)
-        n_samples = 12
+        n_samples = SAMPLES_PER_SCAN
         frac = (np.arange(n_samples) + 0.5) / n_samples
         pts = antenna[None, None, :] + frac[None, :, None] * (candidates - antenna)[:, None, :]
         seg_len = np.maximum(length, 1e-9) / n_samples  # [m] of path per sample
@@ -70,12 +75,13 @@ class GreedyPlanner:
         novelty = self._novelty(pts)
         gain = np.zeros(candidates.shape[0])
         c = s.convergence
+        q = pattern_exponent(s.sim.beamwidth_deg)
         for e in todo:
             tag = np.asarray(e.position)
             d = np.concatenate([pts - tag[None, None, :2],
                                 np.full(pts.shape[:2] + (1,), track.antenna_z - tag[2])], axis=2)
             r = np.linalg.norm(d, axis=2)
-            weight = (d[:, :, 2] / r) ** PATTERN_EXPONENT * READS_PER_M * seg_len[:, None]
+            weight = (d[:, :, 2] / r) ** q * READS_PER_M * seg_len[:, None]
             weight = weight * novelty
             ax, ay = d[:, :, 0] / r, d[:, :, 1] / r
             sxx = (weight * ax * ax).sum(axis=1)
@@ -87,16 +93,17 @@ class GreedyPlanner:
             a11, a22 = base / 2 + sxx, base / 2 + syy
             det = a11 * a22 - sxy**2
             dop_after = np.sqrt(np.where(det > 0, (a11 + a22) / np.maximum(det, 1e-300), np.inf))
-            dop_now = e.dop if math.isfinite(e.dop) else 10.0 * c.dop
-            dop_gain = np.clip((dop_now - np.minimum(dop_after, dop_now)) / c.dop, 0, 10)
+            dop_now = e.dop if math.isfinite(e.dop) else UNSEEN_DOP_FACTOR * c.dop
+            dop_gain = np.clip((dop_now - np.minimum(dop_after, dop_now)) / c.dop, 0,
+                               MAX_DOP_GAIN)
             lit = weight.sum(axis=1) / READS_PER_M  # metres of well-lit new aperture
             for axis, (width, bound) in enumerate(zip(e.interval, (c.cx, c.cy, c.cz),
                                                       strict=True)):
-                excess = min(width / bound, 5.0) if width >= bound else 0.0
-                along = direction[:, axis] if axis < 2 else 0.5
+                excess = min(width / bound, MAX_INTERVAL_EXCESS) if width >= bound else 0.0
+                along = direction[:, axis] if axis < 2 else Z_APERTURE_SHARE
                 gain += excess * lit * along
             gain += dop_gain
-        score = gain / np.maximum(length, MIN_LENGTH_M)
+        score = gain / np.maximum(length, MIN_SCAN_M)  # a short scan costs as much as MIN_SCAN_M
         score[length < 1e-6] = -np.inf
         k = int(np.argmax(score))
         best = candidates[k]
@@ -104,7 +111,7 @@ class GreedyPlanner:
         return (float(best[0]), float(best[1]))
 
     def _novelty(self, pts: np.ndarray) -> np.ndarray:
-        """1 for ground never flown, falling toward 0.2 on ground already flown, (C, S)."""
+        """1 for ground never flown, falling toward REVISIT_FLOOR on ground already flown, (C, S)."""
         if self._flown.shape[0] == 0:
             return np.ones(pts.shape[:2])
         flat = pts.reshape(-1, 2)
@@ -112,4 +119,4 @@ class GreedyPlanner:
         for chunk in np.array_split(self._flown, max(1, self._flown.shape[0] // 256)):
             dist = np.linalg.norm(flat[:, None, :] - chunk[None, :, :], axis=2).min(axis=1)
             near = np.minimum(near, dist)
-        return (1.0 - 0.8 * np.exp(-((near / REVISIT_M) ** 2))).reshape(pts.shape[:2])
+        return (1.0 - (1.0 - REVISIT_FLOOR) * np.exp(-((near / REVISIT_M) ** 2))).reshape(pts.shape[:2])

@@ -5,8 +5,10 @@ from __future__ import annotations
 from rlsar.config import TrackConfig
 from rlsar.records import Move
 
+TAU_INIT_INSET_M = 0.5  # [m] τ_init runs this far inside every track bound (thesis footnote 2)
 
-def tau_init(track: TrackConfig, offset_m: float = 0.5) -> list[Move]:
+
+def tau_init(track: TrackConfig, offset_m: float = TAU_INIT_INSET_M) -> list[Move]:
     """The initial rectangle τ_init (thesis footnote 2): ``offset_m`` inside every bound.
 
     On the thesis track this is (0.5, 0.5) → (0.5, 1.5) → (2.5, 1.5) → (2.5, 0.5)

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from rlsar.config import Settings, load_settings, settings_to_dict
+from rlsar.config import DEFAULT_MAX_STEPS, Settings, load_settings, settings_to_dict
 from rlsar.errors import ConfigError
 from rlsar.planning.base import PlannerState
 from rlsar.planning.observation import N_TAGS, OBSERVATION_VERSION, action_to_setpoint, build_observation
@@ -63,7 +63,7 @@ def train(
     seed: int = 0,
     scene: Scene | None = None,
     settings: Settings | None = None,
-    max_steps: int = 20,
+    max_steps: int = DEFAULT_MAX_STEPS,
     n_steps: int = 512,
     eval_every: int = 10_000,
     scene_pool: int = DEFAULT_SCENE_POOL,

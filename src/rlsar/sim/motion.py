@@ -14,7 +14,7 @@ import numpy as np
 
 from rlsar.config import TrackConfig
 from rlsar.errors import TrackError
-from rlsar.records import Feedback, Move
+from rlsar.records import Feedback, Move, path_length_m
 
 
 @dataclass(frozen=True)
@@ -34,7 +34,7 @@ class Motion:
     @property
     def length_m(self) -> float:
         """Distance travelled along the path [m]."""
-        return float(np.hypot(*np.diff(self.xy, axis=0).T).sum()) if len(self.read) else 0.0
+        return path_length_m(self.xy) if len(self.read) else 0.0
 
     @property
     def end_time(self) -> float:

@@ -15,6 +15,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from rlsar.config import SPEED_OF_LIGHT, Settings
+from rlsar.planning.paths import tau_init
 from rlsar.records import Move, Reads, ScanLog, Scene
 from rlsar.sim.motion import plan_motion, sample_feedback, sample_read_times
 from rlsar.sim.radio import FCC_CHANNELS_HZ, RadioModel, readability
@@ -58,9 +59,8 @@ class SimScanner:
         self._hop_order = rng.permutation(FCC_CHANNELS_HZ.size)
         track = self.settings.track
         if start is None:
-            offset_x = min(0.5, (track.x[1] - track.x[0]) / 4)
-            offset_y = min(0.5, (track.y[1] - track.y[0]) / 4)
-            start = (track.x[0] + offset_x, track.y[0] + offset_y)
+            first = tau_init(track)[0]
+            start = (first.x, first.y)
         track.require(*start, "start position")
         self._position = (float(start[0]), float(start[1]))
         self._clock = SIM_EPOCH_S
