@@ -264,7 +264,6 @@ class Settings:
         return updated
 
 
-NAMED_CONFIGS = ("thesis", "calibrated")  # built-in settings, by name instead of a path
 
 
 def load_settings(path: str | Path | None = None) -> Settings:

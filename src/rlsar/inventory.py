@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from rlsar.errors import InputDataError
+from rlsar.records.files import finite_or_none
 from rlsar.sar.localizer import TagEstimate
 from rlsar.session import StepEvent
 
@@ -70,10 +71,6 @@ class TagRecord:
     converged_at: float | None
     moved: bool
     last_seen: float
-
-
-def _finite(v: float) -> float | None:
-    return float(v) if v == v and abs(v) != float("inf") else None
 
 
 class Inventory:
@@ -126,7 +123,7 @@ class Inventory:
         """Store one scan's estimates, committed at once."""
         now = time.time() if t is None else t
         rows = [(run_id, e.epc, now, step, *(e.position or (None, None, None)),
-                 *(_finite(v) for v in e.interval), _finite(e.dop), int(e.converged), e.reads)
+                 *(finite_or_none(v) for v in e.interval), finite_or_none(e.dop), int(e.converged), e.reads)
                 for e in estimates if e.reads > 0]
         with self.db:
             self.db.executemany(
@@ -161,7 +158,7 @@ class Inventory:
                     "UPDATE tags SET x=?, y=?, z=?, cx=?, cy=?, cz=?, converged_at=?, last_seen=?, "
                     "moved=CASE WHEN ? THEN 1 ELSE moved END, "
                     "moved_at=CASE WHEN ? THEN ? ELSE moved_at END WHERE epc=?",
-                    (*e.position, *(_finite(v) for v in e.interval), now, now, is_moved, is_moved,
+                    (*e.position, *(finite_or_none(v) for v in e.interval), now, now, is_moved, is_moved,
                      now, e.epc))
             self.db.execute("UPDATE runs SET finished_at=?, total_distance_m=?, all_converged=? "
                             "WHERE id=?", (now, total_distance_m,

@@ -125,6 +125,11 @@ class Session:
         return bool(self.estimates) and all(e.converged for e in self.estimates)
 
     @property
+    def truncated(self) -> bool:
+        """The step limit is reached before every target converged (gymnasium's ``truncated``)."""
+        return self.started and not self.all_converged and self.steps >= self.max_steps
+
+    @property
     def done(self) -> bool:
         """Every target converged, or the step limit is reached."""
         return self.started and (self.all_converged or self.steps >= self.max_steps)

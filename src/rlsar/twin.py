@@ -151,14 +151,14 @@ class Twin:
 
     def _log_static(self, scene: Scene | None, cloud) -> None:
         rr, s = self._rr, self.settings
-        rec = rec_ = self.rec
+        rec = self.rec
         (x0, x1), (y0, y1), z = s.track.x, s.track.y, s.track.antenna_z
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log("world/track", rr.LineStrips3D([[(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z),
                                                  (x0, y0, z)]], colors=[(90, 90, 90)],
                                                radii=0.01), static=True)
         r = s.region
-        rec_.log("world/region", rr.Boxes3D(
+        rec.log("world/region", rr.Boxes3D(
             mins=[(r.x[0], r.y[0], r.z[0])],
             sizes=[(r.x[1] - r.x[0], r.y[1] - r.y[0], max(r.z[1] - r.z[0], 1e-3))],
             colors=[(180, 180, 180)], radii=0.004), static=True)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from rlsar.config import Settings
+from rlsar.planning.base import PlannerState
 from rlsar.planning.env import ScanEnv, scan_penalty
 from rlsar.planning.observation import action_to_setpoint, build_observation
 from rlsar.records import Scene, SceneTag
@@ -24,7 +25,7 @@ def test_observation_of_a_hand_built_state():
         _est("done", (1.0, 1.0, 0.5), converged=True),
         _est("lost", None, interval=(np.inf, np.inf, np.inf)),
     ]
-    obs = build_observation(estimates, (1.5, 0.5), 36.0, s, n_tags=5)
+    obs = build_observation(PlannerState(tuple(estimates), (1.5, 0.5), 36.0, 3, s), n_tags=5)
     expected = np.array([
         0.0, 0.0, 0.1, 0.2, 0.0,           # near: x 1.5 -> 0, y 1.0 -> 0, cx 0.3/3, cy 0.4/2
         14 / 15, 0.9, 0.1, 0.3, 0.0,       # far

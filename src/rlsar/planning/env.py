@@ -87,9 +87,8 @@ class ScanEnv(gym.Env):
         self.session: Session | None = None
 
     def _obs(self) -> np.ndarray:
-        s = self.session
-        assert s is not None
-        return build_observation(s.estimates, s.scanner.position, s.distance_m, s.settings)
+        assert self.session is not None
+        return build_observation(self.session.state())
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -134,7 +133,7 @@ class ScanEnv(gym.Env):
         self._stop_reporting_localized()
         reward = -ALPHA * event.step_distance_m + BETA * scan_penalty(event.step_distance_m)
         terminated = s.all_converged
-        truncated = not terminated and s.steps >= self.max_steps
+        truncated = s.truncated
         if terminated:
             reward += SUCCESS_REWARD
         elif truncated:

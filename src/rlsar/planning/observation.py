@@ -23,6 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from rlsar.config import Settings
+from rlsar.planning.base import PlannerState
 from rlsar.sar.localizer import TagEstimate
 
 N_TAGS = 5  # N of thesis footnote 5
@@ -40,18 +41,14 @@ def _unit(value: float, lo: float, hi: float) -> float:
     return float(np.clip(2.0 * (value - lo) / (hi - lo) - 1.0, -1.0, 1.0))
 
 
-def build_observation(
-    estimates: Sequence[TagEstimate],
-    antenna: tuple[float, float],
-    distance_m: float,
-    settings: Settings,
-    n_tags: int = N_TAGS,
-) -> np.ndarray:
-    """The eq. 3.14 state, float32, shape (5N + 3,)."""
+def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
+    """The eq. 3.14 state of what the planner sees, float32, shape (5N + 3,)."""
+    estimates: Sequence[TagEstimate] = state.estimates
+    settings, distance_m = state.settings, state.distance_m
     (x0, x1), (y0, y1) = settings.track.x, settings.track.y
     rx = max(settings.region.x[1] - settings.region.x[0], 1e-9)
     ry = max(settings.region.y[1] - settings.region.y[0], 1e-9)
-    ax, ay = antenna
+    ax, ay = state.antenna
     open_tags = [e for e in estimates if not e.converged]
 
     def distance(e: TagEstimate) -> float:

@@ -77,8 +77,10 @@ def train(
     instead of competing for them. Evaluation uses fresh scenes.
     """
     sb3 = _sb3()
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from rlsar.planning.callbacks import ProgressCallback
 
     settings = settings or load_settings("calibrated")
     out = Path(out)
@@ -90,23 +92,10 @@ def train(
     else:
         vec = DummyVecEnv(makers)
     vec.seed(seed)
-    curve: list[tuple[int, float, float]] = []
-
-    class Progress(BaseCallback):
-        """Reports progress and records each finished episode's return and length."""
-
-        def _on_step(self) -> bool:
-            for info in self.locals.get("infos", []):
-                episode = info.get("episode")
-                if episode is not None:
-                    curve.append((self.num_timesteps, float(episode["r"]), float(episode["l"])))
-            if progress is not None:
-                progress(self.num_timesteps, timesteps)
-            return True
-
+    recorder = ProgressCallback(timesteps, progress)
     eval_env = DummyVecEnv([_make_env(scene, settings, max_steps, seed + 10_000)])
     callbacks = CallbackList([
-        Progress(),
+        recorder,
         EvalCallback(eval_env, n_eval_episodes=3, eval_freq=max(1, eval_every // envs),
                      log_path=str(out), deterministic=True, verbose=0),
     ])
@@ -127,7 +116,7 @@ def train(
             "scene": None if scene is None else scene.extra.get("name", "fixed"),
             "settings": settings_to_dict(settings)}
     (out / "policy.json").write_text(json.dumps(meta, indent=2) + "\n")
-    _learning_curve(curve, out / "learning_curve.png")
+    _learning_curve(recorder.curve, out / "learning_curve.png")
     return out / "policy.zip"
 
 
@@ -186,7 +175,6 @@ class PPOPlanner:
 
     def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
         """The policy's action for the eq. 3.14 state, mapped onto the track."""
-        obs = build_observation(state.estimates, state.antenna, state.distance_m, state.settings,
-                                self.n_tags)
+        obs = build_observation(state, self.n_tags)
         action, _ = self.model.predict(obs, deterministic=True)
         return action_to_setpoint(action, state.settings)

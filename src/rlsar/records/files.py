@@ -74,6 +74,13 @@ def is_finite_number(value: Any) -> bool:
             and math.isfinite(value))
 
 
+def finite_or_none(value: float, digits: int | None = None) -> float | None:
+    """``value`` (rounded to ``digits`` if given), or ``None`` for NaN and ±∞ (JSON's null)."""
+    if not math.isfinite(value):
+        return None
+    return float(value) if digits is None else round(float(value), digits)
+
+
 def finite_number(path: Path, where: str, key: str, value: Any) -> float:
     """``value`` as a float, or an :class:`InputDataError` naming file, place and key."""
     if not is_finite_number(value):

@@ -25,9 +25,12 @@ import numpy as np
 
 from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.records import ScanLog
+from rlsar.records.files import finite_or_none
 from rlsar.sar.confidence import confidence_interval, dilution_of_precision, is_converged
 from rlsar.sar.hologram import KERNELS, VoxelGrid, bin_reads
 from rlsar.sar.preprocess import ClusterTail, CoherentGroups, GroupKey, prepare
+
+JSON_DIGITS = 6  # decimals of positions [m], intervals [m] and DoP in JSON results (µm)
 
 BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
 
@@ -53,20 +56,16 @@ class TagEstimate:
         pos = self.position
         return {
             "epc": self.epc,
-            "x": None if pos is None else round(pos[0], 6),
-            "y": None if pos is None else round(pos[1], 6),
-            "z": None if pos is None else round(pos[2], 6),
-            "cx": _finite_or_none(self.interval[0]),
-            "cy": _finite_or_none(self.interval[1]),
-            "cz": _finite_or_none(self.interval[2]),
-            "dop": _finite_or_none(self.dop),
+            "x": None if pos is None else round(pos[0], JSON_DIGITS),
+            "y": None if pos is None else round(pos[1], JSON_DIGITS),
+            "z": None if pos is None else round(pos[2], JSON_DIGITS),
+            "cx": finite_or_none(self.interval[0], JSON_DIGITS),
+            "cy": finite_or_none(self.interval[1], JSON_DIGITS),
+            "cz": finite_or_none(self.interval[2], JSON_DIGITS),
+            "dop": finite_or_none(self.dop, JSON_DIGITS),
             "converged": self.converged,
             "reads": self.reads,
         }
-
-
-def _finite_or_none(value: float) -> float | None:
-    return round(float(value), 6) if np.isfinite(value) else None
 
 
 @dataclass
@@ -117,11 +116,6 @@ class Localizer:
         self.unplaced_reads = 0
         for epc in targets or ():
             self._state(epc)
-
-    @property
-    def targets(self) -> list[str]:
-        """The target EPCs, in the order they became targets."""
-        return list(self._tags)
 
     def _state(self, epc: str) -> _TagState:
         state = self._tags.get(epc)

@@ -266,28 +266,47 @@ def gap_cluster_starts(
     return np.flatnonzero(new)
 
 
-def prepare(
-    reads: Reads,
-    feedback: Feedback,
-    settings: Settings,
-    targets: Iterable[str] | None = None,
-    tails: Mapping[GroupKey, ClusterTail] | None = None,
-) -> PreparedScan:
-    """Run the whole §3.2.2 preprocessing on one scan.
+@dataclass(frozen=True)
+class _SortedRows:
+    """One scan's placed target reads, sorted by tag, antenna, channel and time."""
 
-    Args:
-        reads: the scan's reads Λ (eq. 3.3).
-        feedback: the scan's position reports Ω (eq. 3.2).
-        settings: the run's settings (radio, sar, track).
-        targets: the target set S_t; ``None`` takes every EPC seen.
-        tails: open clusters of earlier scans, which this scan's reads may continue.
+    epcs: np.ndarray  # target EPCs; tag index i is epcs[i]
+    tag: np.ndarray  # tag index per row
+    antenna: np.ndarray
+    channel: np.ndarray  # channel number per row (frequency / CHANNEL_RESOLUTION_HZ)
+    xy: np.ndarray  # antenna (x, y) per row [m], shape (n, 2)
+    phase: np.ndarray  # folded phase [rad]
+    wavelength: np.ndarray  # [m]
+    key_change: np.ndarray  # True where (tag, antenna, channel) differs from the row before
+
+    def __len__(self) -> int:
+        return int(self.tag.shape[0])
+
+
+@dataclass(frozen=True)
+class _Segments:
+    """Coherent segments of the sorted rows: rows starts[g] to ends[g] form group g."""
+
+    starts: np.ndarray
+    ends: np.ndarray
+    compare: np.ndarray  # phase the hologram compares (unwrapped, or doubled) [rad]
+    wavenumber: np.ndarray  # [rad/m] of eq. 3.8 per row
+    max_gap: np.ndarray  # [m] the gap that still continues a segment, per row
+
+
+def _placed_targets(
+    reads: Reads, feedback: Feedback, targets: Iterable[str] | None
+) -> tuple[Reads, np.ndarray, np.ndarray, np.ndarray, int, tuple[str, ...]]:
+    """Target filter: the reads inside the feedback span (eq. 3.5) whose EPC is a target.
+
+    Returns the kept reads, their positions, the target EPCs, each read's tag
+    index into them, the number of reads outside the span and every EPC seen.
     """
-    tails = tails or {}
     xy, placed = synchronise(reads.t, feedback)
     unplaced = int(len(reads) - placed.sum())
     r = reads.take(placed)
     if len(r) == 0:
-        return PreparedScan({}, {}, unplaced, (), {})
+        return r, xy, np.zeros(0, dtype=str), np.zeros(0, dtype=np.int64), unplaced, ()
     epcs, tag_index = factorize(r.epc)  # the one pass over the EPC strings
     seen = tuple(epcs.tolist())
     if targets is not None:
@@ -296,67 +315,119 @@ def prepare(
         if not is_target.all():
             mask = is_target[tag_index]
             r, xy = r.take(mask), xy[mask]
-            if len(r) == 0:
-                return PreparedScan({}, {}, unplaced, seen, {})
             renumber = np.cumsum(is_target) - 1
             epcs, tag_index = epcs[is_target], renumber[tag_index[mask]]
-    counts = np.bincount(tag_index, minlength=len(epcs))
-    reads_per_tag = {str(e): int(c) for e, c in zip(epcs, counts, strict=True)}
+    return r, xy, epcs, tag_index, unplaced, seen
 
-    period = settings.radio.phase_period_rad
-    sar = settings.sar
-    phase = fold_phase(r.phase_rad, period)
+
+def _sort_rows(r: Reads, xy: np.ndarray, epcs: np.ndarray, tag_index: np.ndarray,
+               settings: Settings) -> _SortedRows:
+    """Sort: by tag, antenna, channel and time, so every coherent group is contiguous."""
+    phase = fold_phase(r.phase_rad, settings.radio.phase_period_rad)
     channel = np.round(r.frequency_hz / CHANNEL_RESOLUTION_HZ).astype(np.int64)
     order = np.lexsort((r.t, channel, r.antenna, tag_index))
     tag_s, ant_s, ch_s = tag_index[order], r.antenna[order], channel[order]
-    xy_s, phase_s = xy[order], phase[order]
-    wavelength = SPEED_OF_LIGHT / r.frequency_hz[order]
-    n = order.shape[0]
-    key_change = np.zeros(n, dtype=bool)
+    key_change = np.zeros(order.shape[0], dtype=bool)
     key_change[1:] = (np.diff(tag_s) != 0) | (np.diff(ant_s) != 0) | (np.diff(ch_s) != 0)
     key_change[0] = True
+    return _SortedRows(epcs, tag_s, ant_s, ch_s, xy[order], phase[order],
+                       SPEED_OF_LIGHT / r.frequency_hz[order], key_change)
 
+
+def _segment(rows: _SortedRows, settings: Settings) -> _Segments:
+    """Clusters (λ/8 gaps, unwrapped by eq. 3.7) or whole channels (doubled phase, no unwrap)."""
+    n, period, sar = len(rows), settings.radio.phase_period_rad, settings.sar
     if sar.combine == "clusters":
-        max_gap = sar.max_gap_wavelengths * wavelength
-        starts = gap_cluster_starts(xy_s, key_change, max_gap)
-        compare = unwrap_segments(phase_s, starts, period)
-        wavenumber = 4.0 * math.pi / wavelength
+        max_gap = sar.max_gap_wavelengths * rows.wavelength
+        starts = gap_cluster_starts(rows.xy, rows.key_change, max_gap)
+        compare = unwrap_segments(rows.phase, starts, period)
+        wavenumber = 4.0 * math.pi / rows.wavelength
     else:
         max_gap = np.full(n, np.inf)
-        starts = np.flatnonzero(key_change)
+        starts = np.flatnonzero(rows.key_change)
         doubled = settings.radio.phase_range == "pi"
-        compare = 2.0 * phase_s if doubled else phase_s
-        wavenumber = (8.0 if doubled else 4.0) * math.pi / wavelength
+        compare = 2.0 * rows.phase if doubled else rows.phase
+        wavenumber = (8.0 if doubled else 4.0) * math.pi / rows.wavelength
     ends = np.append(starts[1:], n).astype(np.int64)
+    return _Segments(starts, ends, compare, wavenumber, max_gap)
 
-    keys = [(str(epcs[tag_s[a]]), int(ant_s[a]), int(ch_s[a])) for a in starts]
-    continues = np.zeros(starts.shape[0], dtype=bool)
-    for g, a in enumerate(starts):
-        tail = tails.get(keys[g]) if key_change[a] else None
+
+def _continue_tails(rows: _SortedRows, seg: _Segments, keys: list[GroupKey],
+                    tails: Mapping[GroupKey, ClusterTail], settings: Settings) -> np.ndarray:
+    """Tail continuation: which groups carry on an earlier scan's open cluster.
+
+    A group continues its key's tail when its first read lies within the
+    tail's gap; in clusters mode its phases are then shifted by whole periods
+    to carry on the tail's unwrapping (``seg.compare`` is changed in place).
+    """
+    continues = np.zeros(seg.starts.shape[0], dtype=bool)
+    period = settings.radio.phase_period_rad
+    for g, a in enumerate(seg.starts):
+        tail = tails.get(keys[g]) if rows.key_change[a] else None
         if tail is None:
             continue
-        gap = math.hypot(xy_s[a, 0] - tail.xy[0], xy_s[a, 1] - tail.xy[1])
-        if gap <= max_gap[a]:
+        gap = math.hypot(rows.xy[a, 0] - tail.xy[0], rows.xy[a, 1] - tail.xy[1])
+        if gap <= seg.max_gap[a]:
             continues[g] = True
-            if sar.combine == "clusters":  # unwrap onward from the cluster's last phase
-                shift = period * round((tail.phase_rad - compare[a]) / period)
-                compare[a:ends[g]] += shift
+            if settings.sar.combine == "clusters":  # unwrap onward from the cluster's last phase
+                shift = period * round((tail.phase_rad - seg.compare[a]) / period)
+                seg.compare[a:seg.ends[g]] += shift
+    return continues
 
-    positions = np.column_stack([xy_s, np.full(n, settings.track.antenna_z)])
+
+def _tag_groups(rows: _SortedRows, seg: _Segments, keys: list[GroupKey], continues: np.ndarray,
+                antenna_z: float) -> dict[str, CoherentGroups]:
+    """Per-tag groups: each tag's coherent segments as one block of rows."""
+    positions = np.column_stack([rows.xy, np.full(len(rows), antenna_z)])
     groups: dict[str, CoherentGroups] = {}
-    group_tag = tag_s[starts]
+    group_tag = rows.tag[seg.starts]
     for ti in np.unique(group_tag):
         sel = np.flatnonzero(group_tag == ti)
-        a, b = int(starts[sel[0]]), int(ends[sel[-1]])  # a tag's groups are contiguous rows
-        offsets = np.concatenate([starts[sel] - a, [b - a]]).astype(np.int64)
-        groups[str(epcs[ti])] = CoherentGroups(
-            positions[a:b], compare[a:b], wavenumber[a:b], offsets,
+        a, b = int(seg.starts[sel[0]]), int(seg.ends[sel[-1]])  # a tag's groups are contiguous
+        offsets = np.concatenate([seg.starts[sel] - a, [b - a]]).astype(np.int64)
+        groups[str(rows.epcs[ti])] = CoherentGroups(
+            positions[a:b], seg.compare[a:b], seg.wavenumber[a:b], offsets,
             tuple(keys[g] for g in sel), continues[sel],
         )
-    last_of_key = np.append(key_change[1:], True)
-    new_tails = {
-        keys[np.searchsorted(starts, i, side="right") - 1]: ClusterTail(
-            (float(xy_s[i, 0]), float(xy_s[i, 1])), float(compare[i]), float(max_gap[i]))
+    return groups
+
+
+def _open_tails(rows: _SortedRows, seg: _Segments, keys: list[GroupKey]) -> dict[GroupKey, ClusterTail]:
+    """The last read of every key: where its cluster may go on in the next scan."""
+    last_of_key = np.append(rows.key_change[1:], True)
+    return {
+        keys[np.searchsorted(seg.starts, i, side="right") - 1]: ClusterTail(
+            (float(rows.xy[i, 0]), float(rows.xy[i, 1])), float(seg.compare[i]),
+            float(seg.max_gap[i]))
         for i in np.flatnonzero(last_of_key)
     }
-    return PreparedScan(groups, reads_per_tag, unplaced, seen, new_tails)
+
+
+def prepare(
+    reads: Reads,
+    feedback: Feedback,
+    settings: Settings,
+    targets: Iterable[str] | None = None,
+    tails: Mapping[GroupKey, ClusterTail] | None = None,
+) -> PreparedScan:
+    """Run the whole §3.2.2 preprocessing on one scan (the steps of docs/pipeline.md).
+
+    Args:
+        reads: the scan's reads Λ (eq. 3.3).
+        feedback: the scan's position reports Ω (eq. 3.2).
+        settings: the run's settings (radio, sar, track).
+        targets: the target set S_t; ``None`` takes every EPC seen.
+        tails: open clusters of earlier scans, which this scan's reads may continue.
+    """
+    r, xy, epcs, tag_index, unplaced, seen = _placed_targets(reads, feedback, targets)
+    if len(r) == 0:
+        return PreparedScan({}, {}, unplaced, seen, {})
+    counts = np.bincount(tag_index, minlength=len(epcs))
+    reads_per_tag = {str(e): int(c) for e, c in zip(epcs, counts, strict=True)}
+    rows = _sort_rows(r, xy, epcs, tag_index, settings)
+    seg = _segment(rows, settings)
+    keys = [(str(rows.epcs[rows.tag[a]]), int(rows.antenna[a]), int(rows.channel[a]))
+            for a in seg.starts]
+    continues = _continue_tails(rows, seg, keys, tails or {}, settings)
+    groups = _tag_groups(rows, seg, keys, continues, settings.track.antenna_z)
+    return PreparedScan(groups, reads_per_tag, unplaced, seen, _open_tails(rows, seg, keys))
