@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 from rlsar.config import GridConfig, Settings
+from rlsar.sar.groups import CoherentGroups
 from rlsar.sar.hologram import VoxelGrid, holograms_fast, holograms_reference
-from rlsar.sar.preprocess import CoherentGroups
 
 
 def groups(n: int, rng: np.random.Generator, n_groups: int = 4) -> CoherentGroups:

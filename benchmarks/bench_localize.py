@@ -38,7 +38,7 @@ def store_log() -> ScanLog:
 
 def state_bytes(loc: Localizer) -> int:
     total = 0
-    for st in loc._tags.values():  # noqa: SLF001 - a benchmark may look inside
+    for st in loc._tags.values():
         total += st.hologram.nbytes + sum(a.nbytes for a in st.antenna_parts)
         total += sum(c.total.nbytes + (0 if c.contribution is None else c.contribution.nbytes)
                      for c in st.open.values())

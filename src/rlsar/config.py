@@ -1,7 +1,6 @@
 """Settings with the thesis defaults, loaded from TOML and validated key by key.
 
-Every key is optional; a missing key takes the value the thesis uses (SPEC.md,
-"Configuration"). A misspelt key, a value of the wrong type or out of range is
+Every key is optional; a missing key takes the value the thesis uses (docs/config.md). A misspelt key, a value of the wrong type or out of range is
 a :class:`~rlsar.errors.ConfigError` naming ``section.key``.
 """
 
@@ -103,7 +102,7 @@ class RadioConfig:
 
     @property
     def phase_period_rad(self) -> float:
-        """P of SPEC.md: the period the reported phase wraps at [rad]."""
+        """P of the phase convention (docs/formats.md): the period the reported phase wraps at [rad]."""
         return math.pi if self.phase_range == "pi" else 2.0 * math.pi
 
     @property

@@ -47,6 +47,7 @@ def _start_edge(tmp, port, *extra):
     return proc
 
 
+@pytest.mark.slow  # over 5 s
 def test_run_against_an_edge_on_loopback_localizes(setup):
     port = _port()
     edge = _start_edge(setup, port)
@@ -69,6 +70,7 @@ def test_run_against_an_edge_on_loopback_localizes(setup):
         edge.stderr.close()
 
 
+@pytest.mark.slow  # over 5 s
 def test_killing_the_edge_mid_scan_ends_run_with_one_line_and_reads_on_disk(setup):
     port = _port()
     edge = _start_edge(setup, port)
@@ -126,6 +128,7 @@ def test_binding_beyond_loopback_needs_keys():
         EdgeAgent(_Still(), "tcp://0.0.0.0:5599")
 
 
+@pytest.mark.slow  # over 5 s
 def test_run_with_local_devices_then_replay_the_recording(setup):
     out, rec = setup / "local.json", setup / "rec"
     proc = subprocess.run(

@@ -71,6 +71,7 @@ def test_alarm_mid_move_stops_with_a_feed_hold_and_keeps_the_feedback():
         emu.stop()
 
 
+@pytest.mark.slow  # over 5 s
 def test_a_silent_port_is_a_clear_error():
     import os
     import tty

@@ -20,6 +20,7 @@ def _settings():
     return Settings().replace("sim", read_rate_hz=200.0)
 
 
+@pytest.mark.slow  # over 5 s
 def test_hardware_in_the_loop_scan_records_and_localizes(tmp_path):
     emu = GrblEmulator(time_scale=30.0).start()
     try:

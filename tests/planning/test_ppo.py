@@ -16,6 +16,7 @@ TINY = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2)))
 FAST = Settings().replace("grid", dx=0.25, dy=0.25, dz=0.4).replace("sim", read_rate_hz=20.0)
 
 
+@pytest.mark.slow  # over 5 s
 def test_a_2000_step_training_saves_a_policy_that_loads_and_acts(tmp_path):
     from rlsar.planning.ppo import train
 

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from rlsar.config import GridConfig, RegionConfig, Settings
+from rlsar.sar.groups import CoherentGroups
 from rlsar.sar.hologram import VoxelGrid, bin_reads, holograms_fast, holograms_reference
-from rlsar.sar.preprocess import CoherentGroups
 
 
 def test_thesis_grid_has_31_21_9_voxels():

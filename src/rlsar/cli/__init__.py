@@ -1,4 +1,4 @@
-"""The ``rlsar`` command (SPEC.md "Commands").
+"""The ``rlsar`` command (docs/formats.md, "Commands").
 
 Every expected failure becomes one line on standard error,
 ``rlsar: error: <what and where>``, and exit status 2; nothing is half-written.

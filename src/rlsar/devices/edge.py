@@ -4,7 +4,7 @@ The edge (on the Raspberry Pi) owns the track and the reader; the server
 runs the closed loop against an :class:`EdgeScanner`, which is a Scanner
 like any other. Messages are JSON with a protocol version ``v``:
 
-- server → edge: ``hello``; ``scan`` with a trajectory (SPEC.md moves).
+- server → edge: ``hello``; ``scan`` with a trajectory (the moves of ``trajectory.json``).
 - edge → server: ``hello`` (bounds, position); while scanning, ``feedback``
   and ``reads`` chunks as they arrive and a ``heartbeat`` every second;
   then ``done`` (the final position) or ``error`` (a one-line reason).

@@ -1,7 +1,7 @@
 """RFID readers behind one interface: ThingMagic (Mercury API), Impinj over LLRP, and `sim`.
 
 A reader is started with a callback that receives :class:`~rlsar.records.Reads`
-batches, already in SPEC.md units and phase convention, timestamped on the
+batches, already in rlsar units and phase convention (docs/formats.md), timestamped on the
 host clock. The vendor libraries are optional extras imported where used:
 ``rlsar[thingmagic]`` (python-mercuryapi) and ``rlsar[llrp]`` (sllurp, GPL-3.0).
 """
@@ -61,7 +61,7 @@ class ThingMagicReader:
         region: Mercury region name.
         read_power_cdbm: transmit power [centi-dBm].
         antenna: antenna port.
-        phase_sign: +1 when the reader's phase grows with distance (SPEC.md), −1 otherwise.
+        phase_sign: +1 when the reader's phase grows with distance (docs/formats.md), −1 otherwise.
     """
 
     def __init__(self, uri: str, *, hop_table_khz: Sequence[int] = (915250,), region: str = "NA2",
@@ -94,7 +94,7 @@ class ThingMagicReader:
             raise ReaderError(f"ThingMagic reader {self.uri}: {exc}") from None
 
     def convert(self, tag: Any) -> Reads:
-        """One Mercury tag read in SPEC.md units: degrees 0–180 → rad, kHz → Hz."""
+        """One Mercury tag read in rlsar units: degrees 0–180 → rad, kHz → Hz."""
         phase = math.radians(float(tag.phase)) * self.phase_sign
         return Reads.from_columns([float(tag.timestamp)], [_epc_text(tag.epc)], [float(tag.rssi)],
                                   [phase % math.pi], [float(tag.frequency) * 1e3],
@@ -134,7 +134,7 @@ class LlrpReader:
         self._on_reads: ReadsCallback | None = None
 
     def convert(self, reports: Sequence[dict[str, Any]]) -> Reads:
-        """LLRP tag reports (sllurp dicts) in SPEC.md units.
+        """LLRP tag reports (sllurp dicts) in rlsar units.
 
         ``ImpinjRFPhaseAngle`` 0–4095 is 0–2π and grows with distance;
         ``ImpinjPeakRSSI`` is dBm × 100 (``PeakRSSI`` whole dBm otherwise);

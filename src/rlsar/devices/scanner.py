@@ -28,7 +28,7 @@ class ScanAborted(TrackError):
 
 
 class HardwareScanner:
-    """Scans on a grbl track with a reader (thesis §3.2.1); the Scanner of DESIGN.md.
+    """Scans on a grbl track with a reader (thesis §3.2.1); a :class:`~rlsar.scanner.Scanner`.
 
     Args:
         track: a connected :class:`GrblTrack`.

@@ -53,7 +53,7 @@ class Episode:
         return np.array(rows, dtype=np.float64).reshape(-1, 3)
 
     def to_json(self) -> dict[str, Any]:
-        """The SPEC.md result of ``rlsar simulate``."""
+        """The result of ``rlsar simulate`` (docs/formats.md)."""
         truth = {t.epc: t for t in self.scene.tags}
         tags = []
         for e, err in zip(self.result.estimates, self.errors(), strict=True):
@@ -93,7 +93,7 @@ def run_episode(
     record: str | Path | None = None,
     session_hook: Callable[[Session], None] | None = None,
 ) -> Episode:
-    """Simulate one session: τ_init, then planner steps (SPEC.md ``rlsar simulate``).
+    """Simulate one session: τ_init, then planner steps (``rlsar simulate``).
 
     The seed fixes everything random (the reader, the planner); one seed gives
     the same episode, bit for bit.

@@ -34,7 +34,7 @@ class Reads:
         t: read time [s, Unix], float64.
         epc: tag EPC, hex text, numpy unicode array.
         rssi_dbm: received signal strength [dBm], float64.
-        phase_rad: reported phase [rad] in [0, P) (SPEC.md phase convention), float64.
+        phase_rad: reported phase [rad] in [0, P) (the phase convention of docs/formats.md), float64.
         frequency_hz: carrier of this read [Hz], float64.
         antenna: reader antenna port, int64.
     """
@@ -126,7 +126,7 @@ class Feedback:
 
 @dataclass(frozen=True)
 class ScanLog:
-    """What one scan returns, from the simulator or from hardware (DESIGN.md)."""
+    """What one scan returns, from the simulator or from hardware (:class:`~rlsar.scanner.Scanner`)."""
 
     feedback: Feedback
     reads: Reads

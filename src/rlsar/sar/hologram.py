@@ -27,7 +27,7 @@ import numba
 import numpy as np
 
 from rlsar.config import GridConfig, RegionConfig
-from rlsar.sar.preprocess import CoherentGroups
+from rlsar.sar.groups import CoherentGroups
 
 _REFERENCE_CHUNK = 4_000_000  # voxel·reads per numpy block, bounds the temporary memory
 

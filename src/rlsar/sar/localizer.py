@@ -27,8 +27,9 @@ from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.records import ScanLog
 from rlsar.records.files import finite_or_none
 from rlsar.sar.confidence import confidence_interval, dilution_of_precision, is_converged
+from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey
 from rlsar.sar.hologram import KERNELS, VoxelGrid, bin_reads
-from rlsar.sar.preprocess import ClusterTail, CoherentGroups, GroupKey, prepare
+from rlsar.sar.preprocess import prepare
 
 JSON_DIGITS = 6  # decimals of positions [m], intervals [m] and DoP in JSON results (µm)
 
@@ -52,7 +53,7 @@ class TagEstimate:
     used_reads: int
 
     def to_json(self) -> dict[str, Any]:
-        """The SPEC.md ``rlsar localize`` entry for this tag (nulls where unknown)."""
+        """The ``rlsar localize`` entry (docs/formats.md) for this tag (nulls where unknown)."""
         pos = self.position
         return {
             "epc": self.epc,

@@ -7,7 +7,7 @@ forward and back, e.g. Nikitin & Rao's backscatter link budget):
     RSSI = P_tx + 2 G_reader(θ) + 2 G_tag − 2 L_pol − 2 L_cable − L_bs
            + 40 log10(λ / (4π r)) − 2 L_nlos + multipath + noise
 
-The reported phase follows SPEC.md: it grows with the one-way distance r,
+The reported phase follows the convention of docs/formats.md: it grows with the one-way distance r,
 φ = (4π r/λ + θ_tag + θ_channel − arg(multipath) + noise) mod P.
 The readability t_r of thesis eq. 4.1 turns the RSSI into a read probability.
 """

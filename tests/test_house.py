@@ -1,0 +1,111 @@
+"""The tree's own rules: imports run one way, modules stay small, the docs stand on their own."""
+
+import ast
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SRC = ROOT / "src"
+MAX_MODULE_LINES = 400
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for path in sorted((SRC / "rlsar").rglob("*.py")):
+        parts = list(path.relative_to(SRC).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+def _imports(path: Path, name: str, modules: dict[str, Path]) -> set[str]:
+    """rlsar modules that ``path`` imports anywhere (inside functions too)."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.rsplit(".", node.level - 1)[0] if node.level > 1 else package
+                base = f"{anchor}.{base}" if base else anchor
+            for alias in node.names:
+                sub = f"{base}.{alias.name}"
+                found.add(sub if sub in modules else base)
+    return {m for m in found if m in modules and m != name}
+
+
+def test_no_import_cycle_in_src():
+    modules = _modules()
+    graph = {name: _imports(path, name, modules) for name, path in modules.items()}
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+
+    def visit(name: str, path: list[str]) -> None:
+        state[name] = 1
+        for dep in sorted(graph[name]):
+            if state.get(dep) == 1:
+                cycle = path[path.index(dep):] + [dep] if dep in path else [name, dep]
+                raise AssertionError("import cycle: " + " -> ".join(cycle))
+            if dep not in state:
+                visit(dep, path + [dep])
+        state[name] = 2
+
+    for name in sorted(graph):
+        if name not in state:
+            visit(name, [name])
+
+
+def test_the_cycle_check_catches_a_cycle(tmp_path):
+    pkg = tmp_path / "rlsar"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("def f():\n    from rlsar.b import g\n")
+    (pkg / "b.py").write_text("from rlsar import a\n")
+    modules = {"rlsar.a": pkg / "a.py", "rlsar.b": pkg / "b.py", "rlsar": pkg / "__init__.py"}
+    assert _imports(pkg / "a.py", "rlsar.a", modules) == {"rlsar.b"}
+    assert _imports(pkg / "b.py", "rlsar.b", modules) == {"rlsar.a"}
+
+
+def test_no_module_is_over_400_lines():
+    long = {str(p.relative_to(SRC)): n for p in (SRC / "rlsar").rglob("*.py")
+            if (n := len(p.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f"modules over {MAX_MODULE_LINES} lines: {long}"
+
+
+def test_no_tracked_file_points_outside_the_project():
+    """Users never see the developers' shared folder: the project documents itself."""
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split()
+    bad = []
+    for name in files:
+        if name.startswith("tests/") or not (ROOT / name).is_file():
+            continue
+        try:
+            text = (ROOT / name).read_text()
+        except UnicodeDecodeError:
+            continue
+        for needle in ("../shared", "SPEC.md", "DESIGN.md"):
+            if needle in text:
+                bad.append(f"{name}: {needle}")
+    assert not bad, "tracked files name the developers' shared folder: " + "; ".join(bad)
+
+
+def test_config_reference_lists_every_key():
+    import dataclasses
+
+    from rlsar.config import Settings
+
+    text = (ROOT / "docs" / "config.md").read_text()
+    settings = Settings()
+    missing = []
+    for section in dataclasses.fields(settings):
+        body = text.split(f"## [{section.name}]", 1)
+        if len(body) < 2:
+            missing.append(f"[{section.name}]")
+            continue
+        body = body[1].split("\n## ", 1)[0]
+        missing += [f"{section.name}.{f.name}"
+                    for f in dataclasses.fields(getattr(settings, section.name))
+                    if f"| `{f.name}` |" not in body]
+    assert not missing, f"docs/config.md lacks {missing}"
