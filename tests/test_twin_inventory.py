@@ -80,8 +80,10 @@ def test_an_older_database_opens_and_a_newer_one_is_refused(tmp_path):
     db.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES ('X', 1, 1)")
     db.commit()
     db.close()
-    inv = Inventory(old)
-    assert inv.schema_version == 1 and [t.epc for t in inv.tags()] == ["X"]
+    inv = Inventory(old)  # migrated to version 2: the region beside the thesis interval
+    assert inv.schema_version == 2 and [t.epc for t in inv.tags()] == ["X"]
+    columns = {r[1] for r in inv.db.execute("PRAGMA table_info(estimates)")}
+    assert {"cx", "cy", "cz", "region_cx", "region_cy", "region_cz"} <= columns
     inv.close()
     db = sqlite3.connect(old)
     db.execute("UPDATE meta SET value='99'")

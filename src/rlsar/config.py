@@ -1,7 +1,8 @@
 """Settings with the thesis defaults, loaded from TOML and validated key by key.
 
-Every key is optional; a missing key takes the value the thesis uses (docs/config.md). A misspelt key, a value of the wrong type or out of range is
-a :class:`~rlsar.errors.ConfigError` naming ``section.key``.
+Every key is optional; a missing key takes the value the thesis uses
+(docs/config.md lists them). A misspelt key, a value of the wrong type or out
+of range is a :class:`~rlsar.errors.ConfigError` naming ``section.key``.
 """
 
 from __future__ import annotations
@@ -124,6 +125,8 @@ class SarConfig:
     refine_factor: int = 5  # the refinement grid divides each voxel this many times
     kernel: str = "fast"  # "fast" (numba) or "reference" (numpy)
     bin_wavelengths: float = 1 / 16  # reads within this much travel, in λ, enter eq. 3.8 as one sum; 0: off
+    region_level: float = 0.9  # coverage the reported region aims at (docs/pipeline.md, "Region")
+    region_sigma: float = 0.473  # spread of the error over the interval's voxel box; 0.473: the box itself
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -139,6 +142,9 @@ class SarConfig:
         _choice("sar.kernel", self.kernel, ("fast", "reference"))
         if not 0 <= self.bin_wavelengths <= 0.125:
             raise ConfigError(f"sar.bin_wavelengths: must be in [0, 0.125], got {self.bin_wavelengths}")
+        if not 0 < self.region_level < 1:
+            raise ConfigError(f"sar.region_level: must be in (0, 1), got {self.region_level}")
+        _positive("sar.region_sigma", self.region_sigma)
 
     @property
     def interval_ratio(self) -> float:
@@ -155,11 +161,13 @@ class ConvergenceConfig:
     cy: float = 0.3  # [m]
     cz: float = 0.6  # [m]
     dop: float = 0.008  # [1]
+    box: str = "interval"  # what cx, cy, cz bound: "interval" (the thesis) or "region" (honest)
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
         for key in ("cx", "cy", "cz", "dop"):
             _positive(f"convergence.{key}", getattr(self, key))
+        _choice("convergence.box", self.box, ("interval", "region"))
 
 
 @dataclass(frozen=True)

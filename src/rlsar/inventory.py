@@ -2,9 +2,10 @@
 
 The database is in WAL mode and every scan is committed as it arrives, so a
 crash loses no finished scan. A tag whose new converged estimate lies outside
-its previous converged confidence box by more than ``MOVED_MARGIN_M`` is
-flagged as moved. The schema carries a version; older databases are
-migrated on open, newer ones are refused.
+its previous converged region (the box that holds the tag,
+:mod:`rlsar.sar.confidence`) by more than ``MOVED_MARGIN_M`` is flagged as
+moved; ``cx``, ``cy``, ``cz`` keep the thesis' interval beside it. The schema
+carries a version; older databases are migrated on open, newer ones are refused.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from rlsar.records.files import finite_or_none
 from rlsar.sar.localizer import TagEstimate
 from rlsar.session import StepEvent
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MOVED_MARGIN_M = 0.2  # [m] beyond the previous box, in any axis, a tag counts as moved
 
 _SCHEMA_V1 = """
@@ -45,7 +46,16 @@ CREATE TABLE estimates (
 CREATE INDEX estimates_by_tag ON estimates (epc, t);
 """
 
-_MIGRATIONS: dict[int, str] = {}  # version → SQL that brings a database from version - 1
+_MIGRATIONS: dict[int, str] = {  # version → SQL that brings a database from version - 1
+    2: """
+ALTER TABLE estimates ADD COLUMN region_cx REAL;
+ALTER TABLE estimates ADD COLUMN region_cy REAL;
+ALTER TABLE estimates ADD COLUMN region_cz REAL;
+ALTER TABLE tags ADD COLUMN region_cx REAL;
+ALTER TABLE tags ADD COLUMN region_cy REAL;
+ALTER TABLE tags ADD COLUMN region_cz REAL;
+""",
+}
 
 
 def default_path() -> Path:
@@ -88,11 +98,11 @@ class Inventory:
 
     def _migrate(self) -> None:
         tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-        if not tables:
+        if not tables:  # a new database: version 1, then every migration
             with self.db:
                 self.db.executescript(_SCHEMA_V1)
-                self.db.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
-            return
+                self.db.execute("INSERT INTO meta VALUES ('schema_version', '1')")
+            tables = {"meta"}
         if "meta" not in tables:
             raise InputDataError(f"{self.path}: not an rlsar inventory (no meta table)")
         version = int(self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()[0])
@@ -123,12 +133,14 @@ class Inventory:
         """Store one scan's estimates, committed at once."""
         now = time.time() if t is None else t
         rows = [(run_id, e.epc, now, step, *(e.position or (None, None, None)),
-                 *(finite_or_none(v) for v in e.interval), finite_or_none(e.dop), int(e.converged), e.reads)
+                 *(finite_or_none(v) for v in e.interval), finite_or_none(e.dop), int(e.converged), e.reads,
+                 *(finite_or_none(v) for v in e.region))
                 for e in estimates if e.reads > 0]
         with self.db:
             self.db.executemany(
                 "INSERT INTO estimates (run_id, epc, t, step, x, y, z, cx, cy, cz, dop, converged, "
-                "reads) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)", rows)
+                "reads, region_cx, region_cy, region_cz) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+                rows)
             for r in rows:
                 self.db.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES (?,?,?) "
                                 "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen",
@@ -144,8 +156,9 @@ class Inventory:
             for e in estimates:
                 if not e.converged or e.position is None:
                     continue
-                prev = self.db.execute("SELECT x, y, z, cx, cy, cz FROM tags WHERE epc=?",
-                                       (e.epc,)).fetchone()
+                prev = self.db.execute(
+                    "SELECT x, y, z, COALESCE(region_cx, cx), COALESCE(region_cy, cy), "
+                    "COALESCE(region_cz, cz) FROM tags WHERE epc=?", (e.epc,)).fetchone()
                 is_moved = False
                 if prev is not None and prev[0] is not None:
                     for axis in range(3):
@@ -155,11 +168,12 @@ class Inventory:
                 if is_moved:
                     moved.append(e.epc)
                 self.db.execute(
-                    "UPDATE tags SET x=?, y=?, z=?, cx=?, cy=?, cz=?, converged_at=?, last_seen=?, "
+                    "UPDATE tags SET x=?, y=?, z=?, cx=?, cy=?, cz=?, region_cx=?, region_cy=?, "
+                    "region_cz=?, converged_at=?, last_seen=?, "
                     "moved=CASE WHEN ? THEN 1 ELSE moved END, "
                     "moved_at=CASE WHEN ? THEN ? ELSE moved_at END WHERE epc=?",
-                    (*e.position, *(finite_or_none(v) for v in e.interval), now, now, is_moved, is_moved,
-                     now, e.epc))
+                    (*e.position, *(finite_or_none(v) for v in e.interval),
+                     *(finite_or_none(v) for v in e.region), now, now, is_moved, is_moved, now, e.epc))
             self.db.execute("UPDATE runs SET finished_at=?, total_distance_m=?, all_converged=? "
                             "WHERE id=?", (now, total_distance_m,
                                            None if all_converged is None else int(all_converged),
@@ -174,15 +188,16 @@ class Inventory:
 
     def history(self, epc: str) -> list[dict[str, Any]]:
         """Every stored estimate of one tag, oldest first."""
-        cur = self.db.execute("SELECT run_id, t, step, x, y, z, cx, cy, cz, dop, converged, reads "
+        cur = self.db.execute("SELECT run_id, t, step, x, y, z, cx, cy, cz, dop, converged, reads, "
+                              "region_cx, region_cy, region_cz "
                               "FROM estimates WHERE epc=? ORDER BY t, id", (epc,))
         names = [d[0] for d in cur.description]
         return [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
 
     def export_csv(self, out: str | Path) -> int:
         """Write every estimate as CSV (``-`` for standard output); returns the row count."""
-        cur = self.db.execute("SELECT run_id, epc, t, step, x, y, z, cx, cy, cz, dop, converged, reads "
-                              "FROM estimates ORDER BY t, id")
+        cur = self.db.execute("SELECT run_id, epc, t, step, x, y, z, cx, cy, cz, dop, converged, reads, "
+                              "region_cx, region_cy, region_cz FROM estimates ORDER BY t, id")
         names = [d[0] for d in cur.description]
         rows = cur.fetchall()
         fh = sys.stdout if str(out) == "-" else open(out, "w", newline="")

@@ -25,7 +25,7 @@ def draw_map(
     scene: Scene | None = None,
     title: str = "rlsar session",
 ) -> Path:
-    """Write the map; each estimate is drawn with its (c_x, c_y) interval box (eq. 3.13)."""
+    """Write the map; each estimate is drawn with its region's (c_x, c_y) box (eq. 3.13)."""
     fig, ax = plt.subplots(figsize=(7, 5))
     (x0, x1), (y0, y1) = settings.track.x, settings.track.y
     ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec="0.3",
@@ -45,7 +45,7 @@ def draw_map(
             continue
         x, y = e.position[0], e.position[1]
         colour = "#2ca02c" if e.converged else "#d62728"
-        cx, cy = (v if np.isfinite(v) else 0.0 for v in e.interval[:2])
+        cx, cy = (v if np.isfinite(v) else 0.0 for v in e.region[:2])
         ax.add_patch(mpatches.Rectangle((x - cx / 2, y - cy / 2), cx, cy, fill=False, ec=colour,
                                         lw=1))
         ax.plot(x, y, "o", color=colour, ms=5)
@@ -54,7 +54,7 @@ def draw_map(
             ax.plot(t.x, t.y, "k+", ms=8)
             ax.plot([t.x, x], [t.y, y], color="k", lw=0.5, alpha=0.5)
         ax.annotate(e.epc[-4:], (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
-    handles = [mpatches.Patch(ec="#2ca02c", fill=False, label="converged (interval box)"),
+    handles = [mpatches.Patch(ec="#2ca02c", fill=False, label="converged (region box)"),
                mpatches.Patch(ec="#d62728", fill=False, label="not converged")]
     if truth:
         handles.append(plt.Line2D([], [], color="k", marker="+", ls="", label="truth"))

@@ -189,7 +189,7 @@ class Twin:
         located = [e for e in event.estimates if e.position is not None]
         if not located:
             return
-        half = [tuple(max(MIN_HALF_SIZE_M, (v / 2 if np.isfinite(v) else 0.5)) for v in e.interval)
+        half = [tuple(max(MIN_HALF_SIZE_M, (v / 2 if np.isfinite(v) else 0.5)) for v in e.region)
                 for e in located]
         rec.log("world/tags", rr.Ellipsoids3D(
             centers=[e.position for e in located], half_sizes=half,

@@ -97,7 +97,7 @@ class GreedyPlanner:
             dop_gain = np.clip((dop_now - np.minimum(dop_after, dop_now)) / c.dop, 0,
                                MAX_DOP_GAIN)
             lit = weight.sum(axis=1) / READS_PER_M  # metres of well-lit new aperture
-            for axis, (width, bound) in enumerate(zip(e.interval, (c.cx, c.cy, c.cz),
+            for axis, (width, bound) in enumerate(zip(e.box(c.box), (c.cx, c.cy, c.cz),
                                                       strict=True)):
                 excess = min(width / bound, MAX_INTERVAL_EXCESS) if width >= bound else 0.0
                 along = direction[:, axis] if axis < 2 else Z_APERTURE_SHARE

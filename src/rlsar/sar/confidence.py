@@ -1,13 +1,24 @@
-"""Confidence metrics of thesis §3.2.4: interval, dilution of precision, convergence."""
+"""Confidence metrics of thesis §3.2.4: interval, region, dilution of precision, convergence.
+
+The thesis' interval (c_x, c_y, c_z) is the span of the voxel *centres* whose
+likelihood is within −0.75 dB of the peak; on the thesis grid it is often one
+voxel, span 0, and a box of that size around the estimate almost never holds
+the tag. The *region* is the box rlsar reports as "the tag is in here": the
+full extent of those voxels around the (refined) estimate, scaled so that it
+holds the tag with the configured coverage (docs/pipeline.md, "Region").
+"""
 
 from __future__ import annotations
 
 import math
+from statistics import NormalDist
 
 import numpy as np
 
-from rlsar.config import ConvergenceConfig
+from rlsar.config import ConvergenceConfig, SarConfig
 from rlsar.sar.hologram import VoxelGrid
+
+Box = tuple[float, float, float]
 
 
 def confidence_interval(
@@ -40,6 +51,51 @@ def confidence_interval(
     return (spans[0], spans[1], spans[2])
 
 
+def voxel_box(
+    hologram: np.ndarray, grid: VoxelGrid, ratio: float, estimate: np.ndarray,
+    voxel: tuple[float, float, float],
+) -> Box:
+    """Half-sizes [m] of the box centred on ``estimate`` that holds every interval voxel whole.
+
+    The interval's voxels (likelihood at least ``ratio`` times the peak) are
+    taken with their full extent, ± half a voxel around their centres; along
+    each axis the half-size is the distance from the estimate to the farther
+    edge. A lone peak voxel with the estimate at its centre gives (d/2, d/2, d/2).
+    """
+    cube = hologram.reshape(grid.shape)
+    peak = cube.max()
+    if not peak > 0:
+        return (math.inf, math.inf, math.inf)
+    inside = cube >= ratio * peak
+    half = []
+    for axis, coords in enumerate((grid.xs, grid.ys, grid.zs)):
+        others = tuple(a for a in range(3) if a != axis)
+        hit = np.flatnonzero(inside.any(axis=others))
+        lo = coords[hit[0]] - voxel[axis] / 2
+        hi = coords[hit[-1]] + voxel[axis] / 2
+        half.append(float(max(estimate[axis] - lo, hi - estimate[axis])))
+    return (half[0], half[1], half[2])
+
+
+def region_scale(sar: SarConfig) -> float:
+    """Factor from the voxel box's half-sizes to the region's at ``sar.region_level``.
+
+    The model: the error along each axis, over that axis' voxel-box
+    half-size, is normal with spread ``region_sigma`` (fitted on held-out
+    simulated scenes, docs/pipeline.md), the three axes independent. The box
+    holds the tag with probability ``region_level`` when each axis holds it
+    with probability level^(1/3).
+    """
+    per_axis = sar.region_level ** (1.0 / 3.0)
+    return sar.region_sigma * NormalDist().inv_cdf((1.0 + per_axis) / 2.0)
+
+
+def region_sizes(half_box: Box, sar: SarConfig) -> Box:
+    """The region's full sizes (c_x, c_y, c_z) [m]: the voxel box scaled to the coverage."""
+    k = 2.0 * region_scale(sar)
+    return (k * half_box[0], k * half_box[1], k * half_box[2])
+
+
 def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> float:
     """Horizontal DoP of thesis eq. 3.11–3.12 for reads taken at ``antenna_xyz``.
 
@@ -69,11 +125,12 @@ def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> floa
     return math.sqrt((sxx + syy) / det)
 
 
-def is_converged(
-    interval: tuple[float, float, float], dop: float, criteria: ConvergenceConfig
-) -> bool:
-    """Convergence criteria of thesis eq. 3.13: every bound strict."""
-    cx, cy, cz = interval
+def is_converged(box: Box, dop: float, criteria: ConvergenceConfig) -> bool:
+    """Convergence criteria of thesis eq. 3.13 on a box's sizes (c_x, c_y, c_z): every bound strict.
+
+    The caller passes the box ``criteria.box`` names: the thesis interval or the region.
+    """
+    cx, cy, cz = box
     return cx < criteria.cx and cy < criteria.cy and cz < criteria.cz and dop < criteria.dop
 
 

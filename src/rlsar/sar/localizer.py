@@ -26,7 +26,13 @@ import numpy as np
 from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.records import ScanLog
 from rlsar.records.files import finite_or_none
-from rlsar.sar.confidence import confidence_interval, dilution_of_precision, is_converged
+from rlsar.sar.confidence import (
+    confidence_interval,
+    dilution_of_precision,
+    is_converged,
+    region_sizes,
+    voxel_box,
+)
 from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey
 from rlsar.sar.hologram import KERNELS, VoxelGrid, bin_reads
 from rlsar.sar.preprocess import prepare
@@ -40,8 +46,13 @@ BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
 class TagEstimate:
     """A tag's current estimate and its confidence (thesis eq. 3.10–3.13).
 
-    ``position`` is ``None`` while the tag has no valid coherent group; then
-    the interval and DoP are infinite and the tag is not converged.
+    ``interval`` (c_x, c_y, c_z) and ``dop`` are the thesis' quantities (the
+    −0.75 dB span of voxel centres, eq. 3.11–3.12); ``region`` holds the full
+    sizes of the box, centred on ``position``, that holds the tag with the
+    configured coverage (:mod:`rlsar.sar.confidence`). ``converged`` is
+    eq. 3.13 on the box ``[convergence] box`` names. ``position`` is ``None``
+    while the tag has no valid coherent group; then the interval, region and
+    DoP are infinite and the tag is not converged.
     """
 
     epc: str
@@ -51,6 +62,11 @@ class TagEstimate:
     converged: bool
     reads: int
     used_reads: int
+    region: tuple[float, float, float] = (math.inf, math.inf, math.inf)
+
+    def box(self, which: str) -> tuple[float, float, float]:
+        """The sizes eq. 3.13 bounds: ``"interval"`` (the thesis) or ``"region"``."""
+        return self.region if which == "region" else self.interval
 
     def to_json(self) -> dict[str, Any]:
         """The ``rlsar localize`` entry (docs/formats.md) for this tag (nulls where unknown)."""
@@ -64,6 +80,8 @@ class TagEstimate:
             "cy": finite_or_none(self.interval[1], JSON_DIGITS),
             "cz": finite_or_none(self.interval[2], JSON_DIGITS),
             "dop": finite_or_none(self.dop, JSON_DIGITS),
+            "region": {k: finite_or_none(v, JSON_DIGITS) for k, v in zip(("cx", "cy", "cz"),
+                                                                        self.region, strict=True)},
             "converged": self.converged,
             "reads": self.reads,
         }
@@ -221,20 +239,24 @@ class Localizer:
         antenna = state.antenna_xyz()
         if antenna.shape[0] == 0:
             inf3 = (np.inf, np.inf, np.inf)
-            est = TagEstimate(epc, None, inf3, np.inf, False, state.reads, 0)
+            est = TagEstimate(epc, None, inf3, np.inf, False, state.reads, 0, inf3)
         else:
             peak = int(np.argmax(state.hologram))  # eq. 3.10
             position = self.grid.point(peak)
             if self.settings.sar.refine:
                 position = self._refine(state, position)
-            interval = confidence_interval(
-                state.hologram, self.grid, self.settings.sar.interval_ratio
-            )
+            sar = self.settings.sar
+            interval = confidence_interval(state.hologram, self.grid, sar.interval_ratio)
+            g = self.settings.grid
+            region = region_sizes(voxel_box(state.hologram, self.grid, sar.interval_ratio,
+                                            position, (g.dx, g.dy, g.dz)), sar)
             dop = dilution_of_precision(antenna, position)
-            converged = is_converged(interval, dop, self.settings.convergence)
+            criteria = self.settings.convergence
+            box = region if criteria.box == "region" else interval
             est = TagEstimate(
                 epc, (float(position[0]), float(position[1]), float(position[2])),
-                interval, dop, converged, state.reads, int(antenna.shape[0]),
+                interval, dop, is_converged(box, dop, criteria), state.reads,
+                int(antenna.shape[0]), region,
             )
         state.estimate = est
         return est
@@ -255,6 +277,7 @@ class Localizer:
             return centre
         merged = CoherentGroups.concat(
             [CoherentGroups.concat(c.parts).merged() for c in counted])
-        likelihood = np.abs(self._kernel(fine, merged)) / merged.sizes[:, None]
+        sums = self._kernel(fine, bin_reads(merged, self._bin_m))
+        likelihood = np.abs(sums) / merged.sizes[:, None]  # eq. 3.8 over each cluster's reads
         weights = np.array([c.weight for c in counted])
         return fine[int(np.argmax(weights @ likelihood))]
