@@ -3,7 +3,7 @@ import warnings
 import numpy as np
 import pytest
 
-from rlsar.config import Settings
+from rlsar.config import Settings, load_settings
 from rlsar.planning.base import PlannerState
 from rlsar.planning.env import ScanEnv, scan_penalty
 from rlsar.planning.observation import action_to_setpoint, build_observation
@@ -82,8 +82,8 @@ def test_registered_id_makes_the_env():
 
 
 def test_scene_pool_keeps_tau_init_scans_and_stays_deterministic():
-    def episodes(seed):
-        env = ScanEnv(n_tags=4, max_steps=1, scene_pool=2)
+    def episodes(seed):  # thesis criteria: no tag converges, so every step reads again
+        env = ScanEnv(n_tags=4, max_steps=1, scene_pool=2, settings=load_settings("thesis"))
         out = []
         for i in range(5):
             obs, _ = env.reset(seed=seed if i == 0 else None)

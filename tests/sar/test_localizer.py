@@ -111,6 +111,10 @@ def test_channel_mode_localizes_hopping_reads_the_cluster_mode_cannot():
     # clusters of one dwell span a few millimetres: their holograms are nearly flat
     clusters = Localizer(Settings()).update(log)
     assert all(max(e.interval) > 1.0 for e in clusters)
+    # the λ/8 gap filter guards the unwrapping of a cluster; a channel is never unwrapped,
+    # so in channel mode the gap setting has no effect at all
+    wide = Settings().replace("sar", combine="channels", max_gap_wavelengths=100.0)
+    assert Localizer(wide).update(log) == channels
 
 
 def test_flat_region_and_fine_grid_work():

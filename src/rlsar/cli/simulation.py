@@ -23,7 +23,7 @@ from rlsar.records import write_json
 @click.option("--record", type=click.Path(path_type=Path),
               help="folder for measurements, feedback, trajectory and scene files")
 @click.option("--config", "config_path", default="calibrated", show_default=True,
-              help="TOML settings, or a built-in name (calibrated, thesis)")
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @click.option("--quiet", is_flag=True, help="no progress lines")
 @output_options
@@ -64,7 +64,7 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
 @click.option("--seed", default=0, show_default=True, type=int, help="seed of the first round")
 @max_steps_option()
 @click.option("--config", "config_path", default="calibrated", show_default=True,
-              help="TOML settings, or a built-in name (calibrated, thesis)")
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--workers", type=click.IntRange(min=1), help="processes (default: every core)")
 @click.option("--out", required=True, type=click.Path(path_type=Path),
               help="folder for results.json, report.md and the figures")
@@ -73,7 +73,7 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
     """Evaluate planners over many simulated rounds (thesis chapters 5 and 6)."""
     from rlsar.experiments.episode import load_scene
     from rlsar.experiments.evaluate import evaluate as run_evaluation
-    from rlsar.experiments.report import table
+    from rlsar.experiments.report import coverage_table, table
     from rlsar.planning.registry import make_planner
     from rlsar.sim.scene import evaluation_scenes
 
@@ -92,6 +92,8 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
         data = run_evaluation(scene, settings, names, rounds, seed, out, max_steps=max_steps,
                               workers=workers, progress=progress)
     click.echo(table(data))
+    click.echo()
+    click.echo(coverage_table(data))
     click.echo(f"wrote {out}/results.json, report.md and figures", err=True)
 
 
@@ -102,7 +104,7 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
               help="planner name (default: the shipped PPO policy)")
 @click.option("--seed", default=1, show_default=True, type=int)
 @click.option("--config", "config_path", default="calibrated", show_default=True,
-              help="TOML settings, or a built-in name (calibrated, thesis)")
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
     """Simulated end-to-end localization of the thesis store, with results in a folder."""
     import numpy as np

@@ -21,7 +21,7 @@ import numpy as np
 from rlsar.config import Settings
 from rlsar.experiments import figures, report
 from rlsar.experiments.episode import run_episode
-from rlsar.experiments.results import NO_FILTER, Evaluation, RoundResult
+from rlsar.experiments.results import NO_FILTER, Evaluation, RoundResult, box_score
 from rlsar.records import Scene, write_json
 from rlsar.session import DEFAULT_MAX_STEPS, StepEvent
 from rlsar.workers import single_threaded_children
@@ -53,6 +53,7 @@ def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int)
         settings = settings.replace("sar", max_gap_wavelengths=math.inf)
     curve: list[list[float]] = []
     metrics: list[list[float]] = []
+    coverage: list[list[float]] = []
     session_localizer: list[Any] = []  # filled by the hook before the first scan
 
     def on_event(event: StepEvent) -> None:
@@ -60,6 +61,10 @@ def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int)
                 for e in event.estimates if e.position is not None]
         if errs:
             curve.append([event.distance_m, float(np.mean(errs))])
+        for e in event.estimates:
+            if e.position is not None:
+                err = np.subtract(e.position, truth[e.epc])
+                coverage.append([event.step, box_score(err, e.region), box_score(err, e.interval)])
         if planner == "random":
             for e in session_localizer[0].estimates():
                 if e.position is None:
@@ -73,6 +78,9 @@ def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int)
                      listeners=[on_event], keep_events=False,
                      session_hook=lambda session: session_localizer.append(session.localizer))
     errors = ep.errors()
+    final = [[None, None, False] if e.position is None else
+             [box_score(err, e.region), box_score(err, e.interval), e.converged]
+             for e, err in zip(ep.result.estimates, errors, strict=True)]
     return RoundResult(
         planner=spec.planner,
         round=spec.index,
@@ -86,6 +94,8 @@ def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int)
         los=[t.los for t in scene.tags],
         curve=curve,
         metrics=metrics,
+        coverage=coverage,
+        final=final,
     )
 
 
@@ -133,7 +143,8 @@ def evaluate(
                 if progress:
                     progress(i + 1, len(specs))
     results.sort(key=lambda r: (r.planner, r.round))
-    data = Evaluation(list(planners), rounds, seed, max_steps, _scene_label(scenes), results)
+    data = Evaluation(list(planners), rounds, seed, max_steps, _scene_label(scenes), results,
+                      settings.sar.region_level, settings.convergence.box)
     write_json(data.to_json(), out / "results.json")
     written = figures.write_all(data, out)
     report.write_report(data, out / "report.md", written)

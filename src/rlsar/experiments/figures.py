@@ -11,7 +11,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rlsar.experiments.results import NO_FILTER, Evaluation, RoundResult, final_errors
+from rlsar.experiments.results import (
+    NO_FILTER,
+    Evaluation,
+    RoundResult,
+    calibration_curve,
+    final_errors,
+)
 
 DPI = 120
 DISTANCE_BIN_START_M = 6.0  # [m] τ_init's length: no scan ends before it (Fig. 6-3 bins)
@@ -162,6 +168,26 @@ def interval_filter_cdf(with_filter: Sequence[RoundResult], without: Sequence[Ro
     return _save(fig, out / "fig5-2_interval_filter_cdf.png")
 
 
+def region_calibration(groups: Groups, planners: Sequence[str], region_level: float,
+                       out: Path) -> Path | None:
+    """Nominal against measured coverage of the reported region, per planner (every step)."""
+    curves = {p: calibration_curve(groups[p], region_level) for p in planners}
+    if not any(curves.values()):
+        return None
+    fig, ax = plt.subplots(figsize=(4.8, 4.2))
+    ax.plot([0.5, 1.0], [0.5, 1.0], color="0.6", lw=1, ls="--", label="calibrated")
+    for p, curve in curves.items():
+        if curve:
+            nominal, measured = zip(*curve, strict=True)
+            ax.plot(nominal, measured, marker="o", ms=3, label=p)
+    ax.axvline(region_level, color="0.8", lw=1)
+    ax.set(xlabel="nominal coverage", ylabel="measured coverage", xlim=(0.48, 1.0),
+           ylim=(0.0, 1.02), title="Does the region hold the tag?")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out / "region_calibration.png")
+
+
 def write_all(data: Evaluation, out: Path) -> list[Path]:
     """Write every figure the data supports into ``out``; returns their paths."""
     groups = data.by_planner()
@@ -174,4 +200,7 @@ def write_all(data: Evaluation, out: Path) -> list[Path]:
         written.append(confidence)
     if groups.get("random") and groups.get(NO_FILTER):
         written.append(interval_filter_cdf(groups["random"], groups[NO_FILTER], out))
+    calibration = region_calibration(groups, planners, data.region_level, out)
+    if calibration is not None:
+        written.append(calibration)
     return written

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rlsar.experiments.results import THESIS_DISTANCE_M, THESIS_ERROR_M, Evaluation, summary
+from rlsar.experiments.results import (
+    THESIS_DISTANCE_M,
+    THESIS_ERROR_M,
+    Evaluation,
+    calibration_curve,
+    coverage_summary,
+    summary,
+)
 from rlsar.records import atomic_path
 
 
@@ -27,6 +34,39 @@ def table(data: Evaluation) -> str:
     return "\n".join(lines)
 
 
+def _pct(value: float) -> str:
+    return "–" if value != value else f"{100 * value:.0f} %"
+
+
+def coverage_table(data: Evaluation) -> str:
+    """Per planner: how often the region and the thesis interval hold the true position."""
+    head = ("| planner | region holds the tag, every step | lowest step | at convergence "
+            "| interval holds it, every step | at convergence | converged tags "
+            "| error at convergence, mean [m] | p90 [m] |")
+    lines = [head, "|" + "---|" * 9]
+    for planner, rounds in data.by_planner().items():
+        if not rounds:
+            continue
+        c, s = coverage_summary(rounds), summary(rounds)
+        lines.append(
+            f"| {planner} | {_pct(c['region_every_step'])} | {_pct(c['region_lowest_step'])} "
+            f"| {_pct(c['region_converged'])} | {_pct(c['interval_every_step'])} "
+            f"| {_pct(c['interval_converged'])} | {c['converged_tags']:.0f} "
+            f"| {s['converged_error_mean_m']:.3f} | {s['converged_error_p90_m']:.3f} |")
+    return "\n".join(lines)
+
+
+def calibration_table(data: Evaluation) -> str:
+    """Nominal against measured coverage of the region, every step, per planner."""
+    groups = {p: calibration_curve(r, data.region_level) for p, r in data.by_planner().items() if r}
+    levels = [p for p, _ in next(iter(groups.values()), [])]
+    lines = ["| planner | " + " | ".join(f"{p:.2f}" for p in levels) + " |",
+             "|" + "---|" * (len(levels) + 1)]
+    for planner, curve in groups.items():
+        lines.append(f"| {planner} | " + " | ".join(f"{m:.3f}" for _, m in curve) + " |")
+    return "\n".join(lines)
+
+
 def write_report(data: Evaluation, path: Path, figures: list[Path]) -> None:
     """Write ``report.md``: settings of the run, the table, the figures."""
     lines = [
@@ -41,6 +81,19 @@ def write_report(data: Evaluation, path: Path, figures: list[Path]) -> None:
         f"90th percentile {THESIS_ERROR_M['p90']} m; distances RL 19.14 m, random 35.59 m, "
         "spiral 57.26 m. `random-nofilter` is the random planner without the maximum-gap "
         "filter (Fig. 5-2).",
+        "",
+        "## Does the reported box hold the tag?",
+        "",
+        f"The region is the box rlsar reports around each estimate, sized to hold the tag for "
+        f"{100 * data.region_level:.0f} % of tags; the interval is the thesis' −0.75 dB span of "
+        f"voxel centres, read as a box of that size around the estimate (§3.2.4). "
+        f"Eq. 3.13 bounded the {data.box} in this run.",
+        "",
+        coverage_table(data),
+        "",
+        "Nominal against measured coverage of the region (every located tag after every scan):",
+        "",
+        calibration_table(data),
         "",
     ]
     lines += [f"![{f.stem}]({f.name})" for f in figures]

@@ -55,12 +55,13 @@ def voxel_box(
     hologram: np.ndarray, grid: VoxelGrid, ratio: float, estimate: np.ndarray,
     voxel: tuple[float, float, float],
 ) -> Box:
-    """Half-sizes [m] of the box centred on ``estimate`` that holds every interval voxel whole.
+    """Half-sizes [m] of the box centred on ``estimate`` that holds every voxel above ``ratio`` whole.
 
-    The interval's voxels (likelihood at least ``ratio`` times the peak) are
-    taken with their full extent, ± half a voxel around their centres; along
-    each axis the half-size is the distance from the estimate to the farther
-    edge. A lone peak voxel with the estimate at its centre gives (d/2, d/2, d/2).
+    The voxels whose likelihood is at least ``ratio`` times the peak
+    (``[sar] region_db`` below it) are taken with their full extent, ± half a
+    voxel around their centres; along each axis the half-size is the distance
+    from the estimate to the farther edge. A lone peak voxel with the estimate
+    at its centre gives (d/2, d/2, d/2).
     """
     cube = hologram.reshape(grid.shape)
     peak = cube.max()

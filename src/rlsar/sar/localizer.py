@@ -248,7 +248,7 @@ class Localizer:
             sar = self.settings.sar
             interval = confidence_interval(state.hologram, self.grid, sar.interval_ratio)
             g = self.settings.grid
-            region = region_sizes(voxel_box(state.hologram, self.grid, sar.interval_ratio,
+            region = region_sizes(voxel_box(state.hologram, self.grid, sar.region_ratio,
                                             position, (g.dx, g.dy, g.dz)), sar)
             dop = dilution_of_precision(antenna, position)
             criteria = self.settings.convergence

@@ -1,18 +1,11 @@
-"""Settings with the thesis defaults, loaded from TOML and validated key by key.
-
-Every key is optional; a missing key takes the value the thesis uses
-(docs/config.md lists them). A misspelt key, a value of the wrong type or out
-of range is a :class:`~rlsar.errors.ConfigError` naming ``section.key``.
-"""
+"""The settings' sections with the thesis defaults, each validated key by key (docs/config.md)."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, get_type_hints
+from typing import Any
 
 from rlsar.errors import ConfigError, TrackError
 
@@ -125,6 +118,7 @@ class SarConfig:
     refine_factor: int = 5  # the refinement grid divides each voxel this many times
     kernel: str = "fast"  # "fast" (numba) or "reference" (numpy)
     bin_wavelengths: float = 1 / 16  # reads within this much travel, in λ, enter eq. 3.8 as one sum; 0: off
+    region_db: float = -0.75  # [dB] below the peak: the voxels the region encloses whole
     region_level: float = 0.9  # coverage the reported region aims at (docs/pipeline.md, "Region")
     region_sigma: float = 0.473  # spread of the error over the interval's voxel box; 0.473: the box itself
 
@@ -142,6 +136,8 @@ class SarConfig:
         _choice("sar.kernel", self.kernel, ("fast", "reference"))
         if not 0 <= self.bin_wavelengths <= 0.125:
             raise ConfigError(f"sar.bin_wavelengths: must be in [0, 0.125], got {self.bin_wavelengths}")
+        if not self.region_db < 0:
+            raise ConfigError(f"sar.region_db: must be negative, got {self.region_db}")
         if not 0 < self.region_level < 1:
             raise ConfigError(f"sar.region_level: must be in (0, 1), got {self.region_level}")
         _positive("sar.region_sigma", self.region_sigma)
@@ -149,8 +145,16 @@ class SarConfig:
     @property
     def interval_ratio(self) -> float:
         """Fraction of the peak likelihood that bounds the confidence interval."""
+        return self._ratio(self.interval_db)
+
+    @property
+    def region_ratio(self) -> float:
+        """Fraction of the peak likelihood above which a voxel belongs to the region's box."""
+        return self._ratio(self.region_db)
+
+    def _ratio(self, db: float) -> float:
         divisor = 20.0 if self.interval_scale == "amplitude" else 10.0
-        return 10.0 ** (self.interval_db / divisor)
+        return 10.0 ** (db / divisor)
 
 
 @dataclass(frozen=True)
@@ -269,109 +273,6 @@ class Settings:
         updated = dataclasses.replace(self, **{section: dataclasses.replace(current, **values)})
         updated.check()
         return updated
-
-
-
-
-def load_settings(path: str | Path | None = None) -> Settings:
-    """Read a TOML configuration file; ``None`` or ``"thesis"`` gives the thesis defaults.
-
-    ``"calibrated"`` is the packaged simulator calibration (``data/calibrated.toml``,
-    docs/calibration.md): the thesis defaults with a DoP bound the simulated
-    read rate can reach.
-
-    Raises:
-        ConfigError: the file is unreadable, or a key is unknown, mistyped or out of range.
-    """
-    if path is None or str(path) == "thesis":
-        settings = Settings()
-        settings.check()
-        return settings
-    if str(path) == "calibrated":
-        path = Path(__file__).parent / "data" / "calibrated.toml"
-    path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            table = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: configuration file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read configuration ({exc.strerror})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML ({exc})") from None
-    try:
-        return settings_from_dict(table)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-
-
-def settings_from_dict(table: dict[str, Any]) -> Settings:
-    """Build validated :class:`Settings` from a parsed TOML table."""
-    sections = {f.name: f for f in dataclasses.fields(Settings)}
-    built: dict[str, Any] = {}
-    for name, values in table.items():
-        if name not in sections:
-            raise ConfigError(f"unknown section [{name}] (known: {', '.join(sections)})")
-        if not isinstance(values, dict):
-            raise ConfigError(f"{name}: expected a [{name}] table")
-        cls = sections[name].default_factory  # type: ignore[misc]
-        built[name] = _section_from_dict(name, cls, values)
-    settings = Settings(**built)
-    settings.check()
-    return settings
-
-
-def settings_to_dict(settings: Settings) -> dict[str, dict[str, Any]]:
-    """The settings as plain TOML-like tables (for metadata and records)."""
-    return {
-        f.name: {k: (list(v) if isinstance(v, tuple) else v)
-                 for k, v in dataclasses.asdict(getattr(settings, f.name)).items()}
-        for f in dataclasses.fields(settings)
-    }
-
-
-def _section_from_dict(section: str, cls: type, values: dict[str, Any]) -> Any:
-    hints = get_type_hints(cls)
-    known = {f.name for f in dataclasses.fields(cls)}
-    kwargs: dict[str, Any] = {}
-    for key, value in values.items():
-        name = f"{section}.{key}"
-        if key not in known:
-            raise ConfigError(f"unknown key {name} (known: {', '.join(sorted(known))})")
-        kwargs[key] = _coerce(name, hints[key], value)
-    if hasattr(cls, "preset_defaults"):
-        kwargs = cls.preset_defaults(kwargs)
-    return cls(**kwargs)
-
-
-def _coerce(name: str, hint: Any, value: Any) -> Any:
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{name}: expected true or false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name}: expected an integer, got {value!r}")
-        return value
-    if hint is float:
-        return _number(name, value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{name}: expected a string, got {value!r}")
-        return value
-    if hint == Span:
-        if not isinstance(value, list) or len(value) != 2:
-            raise ConfigError(f"{name}: expected [low, high], got {value!r}")
-        return (_number(name, value[0]), _number(name, value[1]))
-    raise ConfigError(f"{name}: unsupported setting type")  # pragma: no cover
-
-
-def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{name}: expected a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ConfigError(f"{name}: must be finite, got {value!r}")
-    return float(value)
 
 
 def _positive(name: str, value: float) -> None:

@@ -1,0 +1,29 @@
+"""Settings with the thesis defaults, loaded from TOML and validated key by key.
+
+Every key is optional; a missing key takes the value the thesis uses
+(docs/config.md lists them). A misspelt key, a value of the wrong type or out
+of range is a :class:`~rlsar.errors.ConfigError` naming ``section.key``.
+"""
+
+from rlsar.config.loading import PACKAGED_CONFIGS, load_settings, settings_from_dict, settings_to_dict
+from rlsar.config.sections import (
+    BOUND_TOLERANCE_M,
+    DEFAULT_MAX_STEPS,
+    SPEED_OF_LIGHT,
+    CameraConfig,
+    ConvergenceConfig,
+    GridConfig,
+    RadioConfig,
+    RegionConfig,
+    SarConfig,
+    Settings,
+    SimConfig,
+    Span,
+    TrackConfig,
+)
+
+__all__ = [
+    "BOUND_TOLERANCE_M", "DEFAULT_MAX_STEPS", "PACKAGED_CONFIGS", "SPEED_OF_LIGHT", "CameraConfig",
+    "ConvergenceConfig", "GridConfig", "RadioConfig", "RegionConfig", "SarConfig", "Settings",
+    "SimConfig", "Span", "TrackConfig", "load_settings", "settings_from_dict", "settings_to_dict",
+]
