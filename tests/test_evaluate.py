@@ -5,7 +5,8 @@ from rlsar.records import Scene, SceneTag, write_scene
 
 EXPECTED = ["fig5-1_error_vs_confidence.png", "fig5-2_interval_filter_cdf.png",
             "fig6-1_axis_error_cdf.png", "fig6-2_3d_error_cdf.png", "fig6-3_error_vs_distance.png",
-            "fig6-4_error_per_planner.png", "fig6-5_distance_per_planner.png"]
+            "fig6-4_error_per_planner.png", "fig6-5_distance_per_planner.png",
+            "region_calibration.png"]
 
 
 def test_evaluate_two_rounds_writes_every_file(tmp_path):
@@ -23,6 +24,7 @@ def test_evaluate_two_rounds_writes_every_file(tmp_path):
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000, name
     report = (out / "report.md").read_text()
     assert "| random | 2 |" in report and "| spiral | 2 |" in report and "57.26" in report
+    assert "region holds the tag, every step" in report and "Nominal against measured" in report
 
 
 def test_random_scene_evaluation_gives_each_round_its_own_unseen_scene(tmp_path):
@@ -39,3 +41,15 @@ def test_random_scene_evaluation_gives_each_round_its_own_unseen_scene(tmp_path)
     assert [r["scene"] for r in data["results"]] == ["random-5", "random-6"]
     assert all(len(r["errors"]) == 15 for r in data["results"])
     assert data["scene"] == "2 scenes (random-5 … random-6)"
+
+
+def test_evaluate_runs_to_the_end_in_the_realistic_configuration(tmp_path):
+    """It once ended in a matplotlib traceback (negative whiskers) after writing results.json."""
+    out = tmp_path / "ev"
+    rc = main(["evaluate", "--scene", "store", "--planners", "spiral,greedy", "--rounds", "1",
+               "--max-steps", "1", "--workers", "1", "--config", "realistic", "--out", str(out)])
+    assert rc == 0
+    data = json.loads((out / "results.json").read_text())
+    assert data["box"] == "region" and data["region_level"] == 0.97
+    assert all(r["coverage"] and len(r["final"]) == 15 for r in data["results"])
+    assert (out / "region_calibration.png").read_bytes()[:4] == b"\x89PNG"
