@@ -147,3 +147,40 @@ def test_run_with_local_devices_then_replay_the_recording(setup):
     for epc in ("A1", "B2"):
         assert again[epc]["x"] is not None
         assert abs(again[epc]["x"] - live[epc]["truth"]["x"]) < 0.3
+
+
+def _one_line_error(proc, *needles):
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rlsar: error:"), proc.stderr
+    assert "Traceback" not in proc.stderr
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+def test_keys_are_owner_only_and_never_overwritten_without_force(tmp_path):
+    import stat
+
+    keys = tmp_path / "keys"
+    made = subprocess.run(_cli("keys", str(keys)), capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    assert stat.S_IMODE(keys.stat().st_mode) == 0o700
+    for name in ("server.key_secret", "client.key_secret"):
+        assert stat.S_IMODE((keys / name).stat().st_mode) == 0o600, name
+    before = (keys / "server.key_secret").read_bytes()
+    again = subprocess.run(_cli("keys", str(keys)), capture_output=True, text=True)
+    _one_line_error(again, "holds keys already", "--force")
+    assert (keys / "server.key_secret").read_bytes() == before
+    forced = subprocess.run(_cli("keys", str(keys), "--force"), capture_output=True, text=True)
+    assert forced.returncode == 0 and (keys / "server.key_secret").read_bytes() != before
+
+
+def test_a_missing_key_folder_is_one_line_for_edge_and_run(tmp_path):
+    missing = tmp_path / "nokeys"
+    run = subprocess.run(_cli("run", "--edge", f"tcp://127.0.0.1:{_port()}", "--keys", str(missing),
+                              "--json", str(tmp_path / "o.json")), capture_output=True, text=True)
+    _one_line_error(run, "client.key_secret", "not found", "rlsar keys")
+    edge = subprocess.run(_cli("edge", "--track", "emulator", "--reader", "sim", "--scene", "store",
+                               "--bind", f"tcp://127.0.0.1:{_port()}", "--keys", str(missing)),
+                          capture_output=True, text=True, timeout=60)
+    _one_line_error(edge, "server.key_secret", "not found")

@@ -160,11 +160,12 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
 
 @cli.command()
 @click.argument("directory", type=click.Path(path_type=Path))
-def keys(directory: Path) -> None:
-    """Create CurveZMQ keys for an edge and its server in DIRECTORY."""
+@click.option("--force", is_flag=True, help="replace keys that exist already")
+def keys(directory: Path, force: bool) -> None:
+    """Create CurveZMQ keys for an edge and its server in DIRECTORY (secrets owner-only)."""
     from rlsar.devices.edge import make_keys
 
-    made = make_keys(directory)
+    made = make_keys(directory, force=force)
     click.echo(f"edge (server) secret: {made['server']}  — keep on the edge, with authorized/")
     click.echo(f"client secret: {made['client']} and server.key — copy to the server")
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import os
 import queue
 import threading
 import time
@@ -30,7 +31,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
-from rlsar.errors import LinkError, RlsarError
+from rlsar.errors import ConfigError, LinkError, RlsarError
 from rlsar.records import LogAppender, Move, Reads, ScanLog, trajectory_to_list
 from rlsar.scanner import LiveScanner
 
@@ -59,22 +60,51 @@ def is_loopback(endpoint: str) -> bool:
         return False
 
 
-def make_keys(directory: str | Path) -> dict[str, Path]:
+KEY_FILES = ("server.key", "server.key_secret", "client.key", "client.key_secret")
+SECRET_MODE = 0o600  # secret keys: owner read and write only
+FOLDER_MODE = 0o700  # the key folder: owner only
+
+
+def make_keys(directory: str | Path, *, force: bool = False) -> dict[str, Path]:
     """Create CurveZMQ key pairs for the edge (``server``) and one client, and authorise it.
 
     Layout: ``server.key``/``server.key_secret``, ``client.key``/``client.key_secret``,
-    and ``authorized/client.key`` (the public keys the edge accepts).
+    and ``authorized/client.key`` (the public keys the edge accepts). The folder
+    is made owner-only and the secret keys readable by their owner alone;
+    existing keys are replaced only with ``force``.
+
+    Raises:
+        ConfigError: keys exist already and ``force`` is not set.
     """
     import zmq.auth
 
     directory = Path(directory)
+    existing = [name for name in KEY_FILES if (directory / name).exists()]
+    if existing and not force:
+        raise ConfigError(f"{directory}: holds keys already ({', '.join(existing)}); "
+                          "rlsar keys --force replaces them")
     directory.mkdir(parents=True, exist_ok=True)
+    os.chmod(directory, FOLDER_MODE)
     server_pub, server_sec = zmq.auth.create_certificates(directory, "server")
     client_pub, client_sec = zmq.auth.create_certificates(directory, "client")
+    for secret in (server_sec, client_sec):
+        os.chmod(secret, SECRET_MODE)
     authorized = directory / "authorized"
     authorized.mkdir(exist_ok=True)
     (authorized / "client.key").write_text(Path(client_pub).read_text())
     return {"server": Path(server_sec), "client": Path(client_sec), "authorized": authorized}
+
+
+def load_key(path: Path) -> tuple[bytes, bytes | None]:
+    """A CurveZMQ key file's (public, secret) keys; a missing or bad file is one ConfigError."""
+    import zmq.auth
+
+    if not path.is_file():
+        raise ConfigError(f"{path}: CurveZMQ key not found; make keys with rlsar keys {path.parent}")
+    try:
+        return zmq.auth.load_certificate(path)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path}: CurveZMQ key unreadable ({exc})") from None
 
 
 def _reads_to_json(reads: Reads) -> dict[str, list]:
@@ -96,6 +126,12 @@ class EdgeAgent:
         zmq = _zmq()
         if not is_loopback(bind) and keys is None:
             raise LinkError(f"{bind}: binding beyond loopback needs CurveZMQ keys (rlsar keys DIR)")
+        if keys is not None:  # every key checked before anything starts
+            keys = Path(keys)
+            pub, sec = load_key(keys / "server.key_secret")
+            if not (keys / "authorized").is_dir():
+                raise ConfigError(f"{keys / 'authorized'}: no folder of authorised client keys "
+                                  f"(rlsar keys {keys})")
         self.scanner = scanner
         self.track_bounds = track_bounds or {}
         self._stop = threading.Event()
@@ -106,14 +142,11 @@ class EdgeAgent:
         self.sock = self.ctx.socket(zmq.ROUTER)
         self.sock.setsockopt(zmq.LINGER, 0)
         if keys is not None:
-            import zmq.auth
             from zmq.auth.thread import ThreadAuthenticator
 
-            keys = Path(keys)
             self.auth = ThreadAuthenticator(self.ctx)
             self.auth.start()
             self.auth.configure_curve(domain="*", location=str(keys / "authorized"))
-            pub, sec = zmq.auth.load_certificate(keys / "server.key_secret")
             self.sock.curve_publickey, self.sock.curve_secretkey = pub, sec
             self.sock.curve_server = True
         try:
@@ -241,15 +274,13 @@ class EdgeScanner:
         self.endpoint = endpoint
         self.timeout_s = timeout_s
         self.keys = keys
+        if keys is not None:  # every key checked before the socket exists
+            pub, sec = load_key(Path(keys) / "client.key_secret")
+            server_pub, _ = load_key(Path(keys) / "server.key")
         self.ctx = zmq.Context()
         self.sock = self.ctx.socket(zmq.DEALER)
         self.sock.setsockopt(zmq.LINGER, 0)
         if keys is not None:
-            import zmq.auth
-
-            keys = Path(keys)
-            pub, sec = zmq.auth.load_certificate(keys / "client.key_secret")
-            server_pub, _ = zmq.auth.load_certificate(keys / "server.key")
             self.sock.curve_publickey, self.sock.curve_secretkey = pub, sec
             self.sock.curve_serverkey = server_pub
         self.sock.connect(endpoint)
