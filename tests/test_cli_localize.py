@@ -59,6 +59,10 @@ def _bad(logs, name, text):
         ("f", "t,x,y\n1,0,0\n", "at least 2 rows"),
         ("f", "t,x,y\n2,0,0\n1,0,0\n", "time goes backwards"),
         ("c", "[grid]\ndx = 0\n", "grid.dx"),
+        ("m", "t,epc,rssi_dbm,phase_rad,frequency_hz\n1,E,-50,1,9e8\n2," + "A" * 300 + ",-50,1,9e8\n",
+         "row 2 (line 3): epc has 300 characters"),
+        ("m", "t,epc,rssi_dbm,phase_rad,frequency_hz\n5000000000,E,-50,1,9e8\n",
+         "no read lies within the feedback's time span"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(logs, which, text, needle):
@@ -81,3 +85,36 @@ def test_usage_error_is_one_line(logs):
     proc = _run(["localize", "-m", str(logs / "measurements.csv")])
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert "--feedback" in proc.stderr
+
+
+def test_a_ten_thousand_character_epc_is_refused_before_it_costs_memory(logs):
+    rows = ["t,epc,rssi_dbm,phase_rad,frequency_hz"]
+    rows += [f"{i},E2,-50,1,9e8" for i in range(50_000)]
+    rows[1000] = "1000," + "F" * 10_000 + ",-50,1,9e8"
+    m = _bad(logs, "hostile.csv", "\n".join(rows) + "\n")
+    proc = subprocess.run([sys.executable, "-c",
+                           "import resource, sys; from rlsar.cli import main; rc = main(sys.argv[1:]); "
+                           "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)",
+                           "localize", "-m", str(m), "-f", str(logs / "feedback.csv"), "--no-db",
+                           "--json", str(logs / "o.json")], capture_output=True, text=True)
+    assert proc.returncode == 2 and "row 1000 (line 1001): epc has 10000 characters" in proc.stderr
+    # [KiB] the child's own peak resident size; a fixed-width copy would take 50,000 x 40 kB = 2 GB
+    assert int(proc.stdout.strip()) < 1_000_000
+
+
+def test_exact_repeats_of_reads_count_once(logs):
+    from rlsar.records import read_reads
+
+    reads = read_reads(logs / "measurements.csv")
+    doubled = logs / "doubled.csv"
+    text = (logs / "measurements.csv").read_text()
+    doubled.write_text(text + "".join(text.splitlines(keepends=True)[1:]))  # every row again
+    outs = []
+    for m in (logs / "measurements.csv", doubled):
+        out = logs / f"{m.stem}.json"
+        proc = _run(["localize", "-m", str(m), "-f", str(logs / "feedback.csv"), "--no-db",
+                     "--json", str(out)])
+        assert proc.returncode == 0, proc.stderr
+        outs.append(json.loads(out.read_text()))
+    assert f"dropped {len(reads)} exact repeats" in proc.stderr
+    assert outs[0] == outs[1]  # the same DoP, not one shrunk by 1/sqrt(2)

@@ -8,6 +8,7 @@ import click
 
 from rlsar.cli.common import SessionOutputs, cli, output_options, parse_targets
 from rlsar.config import load_settings
+from rlsar.errors import InputDataError
 from rlsar.records import ScanLog, path_length_m, read_feedback, read_reads, write_json
 
 
@@ -38,8 +39,17 @@ def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -
     from rlsar.sar.localizer import Localizer
     from rlsar.session import StepEvent
 
+    reads, repeats = log.reads.drop_duplicates()
+    if repeats:
+        click.echo(f"dropped {repeats} exact repeats of earlier reads", err=True)
+        log = ScanLog(log.feedback, reads)
     localizer = Localizer(settings, targets)
     estimates = localizer.update(log)
+    if len(log.reads) and localizer.unplaced_reads == len(log.reads):
+        fb, r = log.feedback, log.reads
+        raise InputDataError(
+            f"no read lies within the feedback's time span [{fb.t[0]:.3f}, {fb.t[-1]:.3f}] s "
+            f"(reads span [{r.t.min():.3f}, {r.t.max():.3f}] s): are the two files of one session?")
     path = tuple(zip(log.feedback.x.tolist(), log.feedback.y.tolist(), strict=True))
     length = path_length_m(path)
     event = StepEvent(0, (), path, log, tuple(estimates), length, length)

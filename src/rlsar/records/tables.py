@@ -22,6 +22,7 @@ import pyarrow.parquet as pq
 from rlsar.errors import InputDataError
 from rlsar.records.files import atomic_path
 
+MAX_EPC_CHARS = 124  # [hex characters] an EPC has at most 496 bits
 READ_COLUMNS = ("t", "epc", "rssi_dbm", "phase_rad", "frequency_hz")
 FEEDBACK_COLUMNS = ("t", "x", "y")
 
@@ -77,6 +78,26 @@ class Reads:
             np.asarray(frequency_hz, dtype=np.float64),
             ant,
         )
+
+    def drop_duplicates(self) -> tuple[Reads, int]:
+        """The rows with exact repeats of an earlier row removed (order kept), and how many went.
+
+        A repeated row is one read delivered twice (a retried report, a file
+        appended twice); counted twice it would shrink DoP by 1/√2.
+        """
+        if len(self) < 2:
+            return self, 0
+        _, epc_code = np.unique(self.epc, return_inverse=True)
+        columns = (self.antenna, self.frequency_hz, self.phase_rad, self.rssi_dbm, epc_code, self.t)
+        order = np.lexsort(columns)
+        same = np.ones(len(self) - 1, dtype=bool)
+        for c in columns:
+            s = c[order]
+            same &= s[1:] == s[:-1]
+        repeat = np.zeros(len(self), dtype=bool)
+        repeat[order[1:][same]] = True  # the later of two equal rows (lexsort is stable)
+        dropped = int(repeat.sum())
+        return (self.take(~repeat), dropped) if dropped else (self, 0)
 
     def take(self, index: np.ndarray) -> Reads:
         """The rows selected by a boolean mask or an index array."""
@@ -153,7 +174,8 @@ def is_parquet(path: Path) -> bool:
 def read_reads(path: str | Path) -> Reads:
     """Read a ``measurements`` table (CSV or Parquet), validated row by row."""
     path = Path(path)
-    cols = _read_table(path, READ_COLUMNS, text_columns=("epc",), optional=("antenna",))
+    cols = _read_table(path, READ_COLUMNS, text_columns={"epc": MAX_EPC_CHARS},
+                       optional=("antenna",))
     n = cols["t"].shape[0]
     epc = cols["epc"]
     empty = np.flatnonzero(np.char.str_len(np.char.strip(epc)) == 0) if n else []
@@ -223,7 +245,7 @@ def _where(path: Path, index: int) -> str:
 def _read_table(
     path: Path,
     required: Sequence[str],
-    text_columns: Sequence[str] = (),
+    text_columns: dict[str, int] | None = None,
     optional: Sequence[str] = (),
 ) -> dict[str, np.ndarray]:
     wanted = [*required, *optional]
@@ -252,14 +274,19 @@ def _read_table(
         if name not in table.column_names:
             continue
         column = table.column(name).combine_chunks()
-        if name in text_columns:
-            out[name] = _text_column(path, name, column)
+        if text_columns and name in text_columns:
+            out[name] = _text_column(path, name, column, text_columns[name])
         else:
             out[name] = _number_column(path, name, column)
     return out
 
 
-def _text_column(path: Path, name: str, column: pa.Array) -> np.ndarray:
+def _text_column(path: Path, name: str, column: pa.Array, max_chars: int) -> np.ndarray:
+    """A text column as a numpy array, values longer than ``max_chars`` refused first.
+
+    The check runs on the Arrow column, before the fixed-width numpy copy, so
+    memory stays proportional to the data and not to one hostile row.
+    """
     if pa.types.is_binary(column.type) or pa.types.is_large_binary(column.type):
         column = pc.cast(column, pa.string())
     elif not (pa.types.is_string(column.type) or pa.types.is_large_string(column.type)):
@@ -267,6 +294,12 @@ def _text_column(path: Path, name: str, column: pa.Array) -> np.ndarray:
     nulls = np.flatnonzero(np.asarray(column.is_null()))
     if len(nulls):
         raise InputDataError(f"{_where(path, int(nulls[0]))}: {name} is empty")
+    length = np.asarray(pc.utf8_length(pc.utf8_trim_whitespace(column)))
+    long = np.flatnonzero(length > max_chars)
+    if len(long):
+        i = int(long[0])
+        raise InputDataError(f"{_where(path, i)}: {name} has {int(length[i])} characters, more than "
+                             f"an EPC can have ({max_chars} hex characters, 496 bits)")
     values = column.to_numpy(zero_copy_only=False)
     return np.asarray(values, dtype=str) if len(values) else np.zeros(0, dtype="<U1")
 
