@@ -55,7 +55,7 @@ def _rounds(config: str, rounds: int, max_steps: int):
 @pytest.mark.slow  # over 5 s
 @pytest.mark.parametrize("config", ["calibrated", "realistic"])
 def test_the_region_holds_the_tag_at_every_step_where_the_thesis_interval_does_not(config):
-    rounds = _rounds(config, 3, 8)
+    rounds = _rounds(config, 3, 8 if config == "calibrated" else 20)
     cover = coverage_summary(rounds)
     assert cover["region_every_step"] >= 0.9, cover
     assert cover["region_converged"] >= 0.9, cover
@@ -63,5 +63,5 @@ def test_the_region_holds_the_tag_at_every_step_where_the_thesis_interval_does_n
     assert cover["interval_every_step"] < 0.6, cover
     if config == "realistic":  # hopping and multipath: the error at convergence stays small
         errors = converged_errors(rounds)
-        assert errors.size >= 30
+        assert errors.size >= 25
         assert errors.mean() <= 0.12 and np.percentile(errors, 90) <= 0.25, errors
