@@ -26,6 +26,8 @@ from rlsar.records import Scene, write_json
 from rlsar.session import DEFAULT_MAX_STEPS, StepEvent
 from rlsar.workers import single_threaded_children
 
+SCORE_DIGITS = 4  # decimals of the coverage scores kept in results.json
+
 
 @dataclass(frozen=True)
 class RoundSpec:
@@ -64,7 +66,8 @@ def run_round(spec: RoundSpec, scene: Scene, settings: Settings, max_steps: int)
         for e in event.estimates:
             if e.position is not None:
                 err = np.subtract(e.position, truth[e.epc])
-                coverage.append([event.step, box_score(err, e.region), box_score(err, e.interval)])
+                coverage.append([event.step, round(box_score(err, e.region), SCORE_DIGITS),
+                                 round(box_score(err, e.interval), SCORE_DIGITS)])
         if planner == "random":
             for e in session_localizer[0].estimates():
                 if e.position is None:
@@ -145,7 +148,7 @@ def evaluate(
     results.sort(key=lambda r: (r.planner, r.round))
     data = Evaluation(list(planners), rounds, seed, max_steps, _scene_label(scenes), results,
                       settings.sar.region_level, settings.convergence.box)
-    write_json(data.to_json(), out / "results.json")
+    write_json(data.to_json(), out / "results.json", indent=None)  # MBs of numbers: compact
     written = figures.write_all(data, out)
     report.write_report(data, out / "report.md", written)
     return data

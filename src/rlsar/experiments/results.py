@@ -21,6 +21,7 @@ NO_FILTER = "random-nofilter"  # random planner without the maximum-gap filter (
 THESIS_DISTANCE_M = {"ppo": 19.14, "random": 35.59, "spiral": 57.26}  # thesis Fig. 6-5
 THESIS_ERROR_M = {"mean": 0.244, "p90": 0.349}  # thesis §6.1
 SCORE_CAP = 1e6  # a box of size 0 around a wrong estimate scores this (JSON has no infinity)
+MIN_STEP_SAMPLES = 60  # a step with fewer located tags (four rounds of 15) has no "lowest step" share
 NOMINAL_LEVELS = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99)  # of the calibration figure and table
 
 
@@ -153,12 +154,13 @@ def coverage_summary(rounds: Sequence[RoundResult]) -> dict[str, float]:
     """How often the reported boxes hold the truth.
 
     ``*_every_step``: every located tag after every scan; ``region_lowest_step``:
-    the lowest share over the steps; ``*_converged``: the tags that converged,
-    at their latched estimates.
+    the lowest share over the steps with at least ``MIN_STEP_SAMPLES`` located
+    tags; ``*_converged``: the tags that converged, at their latched estimates.
     """
     rows = np.array([c for r in rounds for c in r.coverage], dtype=float).reshape(-1, 3)
     finals = [f for r in rounds for f in r.final if f[2]]
-    per_step = [float(np.mean(rows[rows[:, 0] == k, 1] <= 1.0)) for k in np.unique(rows[:, 0])]
+    steps = [rows[rows[:, 0] == k, 1] for k in np.unique(rows[:, 0])]
+    per_step = [float(np.mean(v <= 1.0)) for v in steps if v.size >= MIN_STEP_SAMPLES]
     return {
         "region_every_step": float(np.mean(rows[:, 1] <= 1.0)) if len(rows) else float("nan"),
         "region_lowest_step": min(per_step) if per_step else float("nan"),

@@ -45,9 +45,9 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             tmp.unlink()
 
 
-def write_json(data: Any, path: str | Path) -> None:
-    """Write JSON atomically; ``-`` writes to standard output."""
-    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+def write_json(data: Any, path: str | Path, *, indent: int | None = 2) -> None:
+    """Write JSON atomically; ``-`` writes to standard output; ``indent=None``: one line."""
+    text = json.dumps(data, indent=indent, allow_nan=False) + "\n"
     if str(path) == "-":
         sys.stdout.write(text)
         sys.stdout.flush()
