@@ -53,8 +53,8 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings():
 
 
 def test_a_seeded_rollout_is_identical_twice():
-    def rollout(seed):
-        env = ScanEnv(n_tags=6, max_steps=3)
+    def rollout(seed):  # thesis criteria: no tag converges at once, so every read shows
+        env = ScanEnv(n_tags=6, max_steps=3, settings=load_settings("thesis"))
         obs, _ = env.reset(seed=seed)
         trace = [obs]
         rng = np.random.default_rng(0)

@@ -38,17 +38,28 @@ def confidence_interval(
         grid: the voxel grid.
         ratio: fraction of the peak that bounds the interval, in (0, 1).
     """
+    bounds = _level_set_centres(hologram, grid, ratio)
+    if bounds is None:
+        return (math.inf, math.inf, math.inf)
+    (x0, x1), (y0, y1), (z0, z1) = bounds
+    return (x1 - x0, y1 - y0, z1 - z0)
+
+
+def _level_set_centres(
+    hologram: np.ndarray, grid: VoxelGrid, ratio: float
+) -> list[tuple[float, float]] | None:
+    """Per axis, the outermost centres of the voxels at least ``ratio`` times the peak [m]."""
     cube = hologram.reshape(grid.shape)
     peak = cube.max()
     if not peak > 0:
-        return (math.inf, math.inf, math.inf)
+        return None
     inside = cube >= ratio * peak
-    spans = []
+    out = []
     for axis, coords in enumerate((grid.xs, grid.ys, grid.zs)):
         others = tuple(a for a in range(3) if a != axis)
         hit = np.flatnonzero(inside.any(axis=others))
-        spans.append(float(coords[hit[-1]] - coords[hit[0]]))
-    return (spans[0], spans[1], spans[2])
+        out.append((float(coords[hit[0]]), float(coords[hit[-1]])))
+    return out
 
 
 def voxel_box(
@@ -63,19 +74,12 @@ def voxel_box(
     from the estimate to the farther edge. A lone peak voxel with the estimate
     at its centre gives (d/2, d/2, d/2).
     """
-    cube = hologram.reshape(grid.shape)
-    peak = cube.max()
-    if not peak > 0:
+    bounds = _level_set_centres(hologram, grid, ratio)
+    if bounds is None:
         return (math.inf, math.inf, math.inf)
-    inside = cube >= ratio * peak
-    half = []
-    for axis, coords in enumerate((grid.xs, grid.ys, grid.zs)):
-        others = tuple(a for a in range(3) if a != axis)
-        hit = np.flatnonzero(inside.any(axis=others))
-        lo = coords[hit[0]] - voxel[axis] / 2
-        hi = coords[hit[-1]] + voxel[axis] / 2
-        half.append(float(max(estimate[axis] - lo, hi - estimate[axis])))
-    return (half[0], half[1], half[2])
+    half = [max(estimate[a] - (lo - voxel[a] / 2), (hi + voxel[a] / 2) - estimate[a])
+            for a, (lo, hi) in enumerate(bounds)]
+    return (float(half[0]), float(half[1]), float(half[2]))
 
 
 def region_scale(sar: SarConfig) -> float:
