@@ -118,3 +118,18 @@ def test_exact_repeats_of_reads_count_once(logs):
         outs.append(json.loads(out.read_text()))
     assert f"dropped {len(reads)} exact repeats" in proc.stderr
     assert outs[0] == outs[1]  # the same DoP, not one shrunk by 1/sqrt(2)
+
+
+def test_replay_of_a_folder_cut_off_mid_write_keeps_every_complete_row(logs):
+    folder = logs / "rec"
+    folder.mkdir()
+    whole = (logs / "measurements.csv").read_bytes()
+    (folder / "measurements.csv").write_bytes(whole[:-12])  # a crash in the middle of the last row
+    (folder / "feedback.csv").write_bytes((logs / "feedback.csv").read_bytes())
+    out = logs / "replay.json"
+    proc = _run(["replay", str(folder), "--no-db", "--json", str(out)])
+    assert proc.returncode == 0, proc.stderr
+    assert "measurements.csv: its last line was cut off mid-write" in proc.stderr
+    complete_rows = whole.count(b"\n") - 2  # the header and the cut row are not reads
+    reads = sum(t["reads"] for t in json.loads(out.read_text())["tags"])
+    assert reads == complete_rows

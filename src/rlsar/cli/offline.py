@@ -74,10 +74,13 @@ def replay(directory: Path, config_path: str, targets: str | None, json_out: str
            twin_path: Path | None, twin_live: bool, cloud_path: Path | None, camera: bool,
            no_db: bool, db_path: Path | None) -> None:
     """Re-localize a recorded session (a --record folder) offline."""
-    from rlsar.records import read_scan_dir, read_scene
+    from rlsar.records import read_recording, read_scene
 
     settings = load_settings(config_path)
-    log = read_scan_dir(directory)
+    log, cut = read_recording(directory)
+    for name in cut:
+        click.echo(f"{directory / name}: its last line was cut off mid-write; dropped it, kept every "
+                   "complete row", err=True)
     scene = read_scene(directory / "scene.json") if (directory / "scene.json").exists() else None
     target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
     outputs = SessionOutputs(settings, scene, twin_path=twin_path, twin_live=twin_live, db_path=db_path,

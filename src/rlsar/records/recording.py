@@ -84,6 +84,30 @@ def write_scan_dir(
 
 def read_scan_dir(directory: str | Path) -> ScanLog:
     """Read ``measurements`` and ``feedback`` (CSV or Parquet) from a recorded folder."""
+    return read_recording(directory)[0]
+
+
+def complete_lines(path: Path) -> tuple[bytes, bool]:
+    """A CSV file's content up to its last newline, and whether a cut-off line was left out.
+
+    :class:`LogAppender` writes whole lines; a file that does not end in a
+    newline was cut mid-write (a crash, a full disk), and its last line is not a row.
+    """
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputDataError(f"{path}: cannot read ({exc.strerror})") from None
+    if not data or data.endswith(b"\n"):
+        return data, False
+    end = data.rfind(b"\n")
+    return (data[:end + 1] if end >= 0 else b""), True
+
+
+def read_recording(directory: str | Path) -> tuple[ScanLog, list[str]]:
+    """Read a recorded folder, keeping every complete row of a file cut off mid-write.
+
+    Returns the log and the names of the CSV files whose cut-off last line was left out.
+    """
     directory = Path(directory)
     if not directory.is_dir():
         raise InputDataError(f"{directory}: not a folder")
@@ -95,4 +119,17 @@ def read_scan_dir(directory: str | Path) -> ScanLog:
                 return candidate
         raise InputDataError(f"{directory}: no {stem}.csv or {stem}.parquet in it")
 
-    return ScanLog(read_feedback(find("feedback")), read_reads(find("measurements")))
+    cut: list[str] = []
+
+    def text_of(path: Path) -> bytes | None:
+        if path.suffix != ".csv":
+            return None
+        text, was_cut = complete_lines(path)
+        if was_cut:
+            cut.append(path.name)
+        return text
+
+    feedback_path, reads_path = find("feedback"), find("measurements")
+    feedback = read_feedback(feedback_path, text=text_of(feedback_path))
+    reads = read_reads(reads_path, text=text_of(reads_path))
+    return ScanLog(feedback, reads), cut

@@ -171,11 +171,14 @@ def is_parquet(path: Path) -> bool:
     return path.suffix.lower() in (".parquet", ".pq")
 
 
-def read_reads(path: str | Path) -> Reads:
-    """Read a ``measurements`` table (CSV or Parquet), validated row by row."""
+def read_reads(path: str | Path, *, text: bytes | None = None) -> Reads:
+    """Read a ``measurements`` table (CSV or Parquet), validated row by row.
+
+    ``text``: the CSV file's content, already read (messages still name ``path``).
+    """
     path = Path(path)
     cols = _read_table(path, READ_COLUMNS, text_columns={"epc": MAX_EPC_CHARS},
-                       optional=("antenna",))
+                       optional=("antenna",), text=text)
     n = cols["t"].shape[0]
     epc = cols["epc"]
     empty = np.flatnonzero(np.char.str_len(np.char.strip(epc)) == 0) if n else []
@@ -203,10 +206,13 @@ def read_reads(path: str | Path) -> Reads:
     )
 
 
-def read_feedback(path: str | Path) -> Feedback:
-    """Read a ``feedback`` table; at least two rows, time never going backwards."""
+def read_feedback(path: str | Path, *, text: bytes | None = None) -> Feedback:
+    """Read a ``feedback`` table; at least two rows, time never going backwards.
+
+    ``text``: the CSV file's content, already read (messages still name ``path``).
+    """
     path = Path(path)
-    cols = _read_table(path, FEEDBACK_COLUMNS)
+    cols = _read_table(path, FEEDBACK_COLUMNS, text=text)
     t = cols["t"]
     if t.shape[0] < 2:
         raise InputDataError(f"{path}: feedback needs at least 2 rows, found {t.shape[0]}")
@@ -234,7 +240,6 @@ def write_feedback(feedback: Feedback, path: str | Path) -> None:
     _write_table(pa.table({"t": feedback.t, "x": feedback.x, "y": feedback.y}), Path(path))
 
 
-
 def _where(path: Path, index: int) -> str:
     """Name a data row: 1-based, and for CSV also its line in the file."""
     if is_parquet(path):
@@ -247,6 +252,7 @@ def _read_table(
     required: Sequence[str],
     text_columns: dict[str, int] | None = None,
     optional: Sequence[str] = (),
+    text: bytes | None = None,
 ) -> dict[str, np.ndarray]:
     wanted = [*required, *optional]
     try:
@@ -258,7 +264,8 @@ def _read_table(
                 column_types={c: pa.string() for c in wanted},
                 include_columns=None,
             )
-            table = pacsv.read_csv(path, convert_options=convert)
+            source = path if text is None else pa.BufferReader(text)
+            table = pacsv.read_csv(source, convert_options=convert)
     except FileNotFoundError:
         raise InputDataError(f"{path}: file not found") from None
     except (OSError, pa.ArrowException) as exc:
