@@ -167,3 +167,50 @@ def test_depth_camera_cloud_is_placed_in_the_world_along_the_path():
     assert abs(centre[0] - 1.0) < 0.05 and abs(centre[1] - 1.1) < 0.05  # offset +0.1 m in y
     cam.capture((2.0, 1.0))
     assert cam.points[:, 0].max() > 2.5 and cam.points[:, 0].min() < 0.5  # grown along the path
+
+
+def test_three_processes_opening_a_new_database_at_once_all_succeed(tmp_path):
+    import subprocess
+    import sys
+
+    code = "import sys; from rlsar.inventory import Inventory; print(Inventory(sys.argv[1]).schema_version)"
+    for attempt in range(4):
+        db = tmp_path / f"new{attempt}.sqlite"
+        procs = [subprocess.Popen([sys.executable, "-c", code, str(db)], stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True) for _ in range(3)]
+        outs = [p.communicate(timeout=120) for p in procs]
+        assert [p.returncode for p in procs] == [0, 0, 0], [err for _, err in outs]
+        assert [out.strip() for out, _ in outs] == ["2", "2", "2"]
+
+
+def test_a_writer_lock_held_too_long_is_one_line_and_the_session_goes_on(tmp_path, monkeypatch):
+    import rlsar.inventory as inventory_module
+    from rlsar.inventory import InventoryRecorder
+
+    monkeypatch.setattr(inventory_module, "LOCK_WAIT_S", 0.3)
+    db = tmp_path / "busy.sqlite"
+    inv = Inventory(db)
+    run = inv.start_run("simulate")
+    holder = sqlite3.connect(db)
+    holder.execute("BEGIN IMMEDIATE")  # another process writing, and not letting go
+    estimate = TagEstimate("A", (1.0, 1.0, 0.5), (0.1, 0.1, 0.2), 0.05, True, 10, 10, (0.1, 0.1, 0.2))
+    with pytest.raises(InputDataError, match="stayed busy for 0 s"):
+        inv.record(run, 0, [estimate])
+    recorder = InventoryRecorder(inv, run)
+    event = type("Event", (), {"step": 1, "estimates": (estimate,)})()
+    recorder(event)  # no exception: the session keeps its result
+    assert recorder.error is not None and "busy" in recorder.error
+    holder.rollback()
+    holder.close()
+    inv.close()
+
+
+def test_a_damaged_meta_table_is_one_line(tmp_path):
+    db = tmp_path / "damaged.sqlite"
+    Inventory(db).close()
+    con = sqlite3.connect(db)
+    con.execute("UPDATE meta SET value='two' WHERE key='schema_version'")
+    con.commit()
+    con.close()
+    with pytest.raises(InputDataError, match="meta table is damaged"):
+        Inventory(db)

@@ -16,7 +16,8 @@ import os
 import sqlite3
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,7 @@ from rlsar.sar.localizer import TagEstimate
 from rlsar.session import StepEvent
 
 SCHEMA_VERSION = 2
+LOCK_WAIT_S = 30.0  # [s] a write waits this long for another writer's lock before it gives up
 MOVED_MARGIN_M = 0.2  # [m] beyond the previous box, in any axis, a tag counts as moved
 
 _SCHEMA_V1 = """
@@ -56,6 +58,17 @@ ALTER TABLE tags ADD COLUMN region_cy REAL;
 ALTER TABLE tags ADD COLUMN region_cz REAL;
 """,
 }
+
+
+def _run_script(db: sqlite3.Connection, script: str) -> None:
+    """Run ``;``-separated statements inside the caller's transaction."""
+    for statement in script.split(";"):
+        if statement.strip():
+            db.execute(statement)
+
+
+def _locked(path: Path, exc: Exception) -> str:
+    return f"{path}: the inventory stayed busy for {LOCK_WAIT_S:.0f} s ({exc})"
 
 
 def default_path() -> Path:
@@ -90,29 +103,61 @@ class Inventory:
         self.path = Path(path) if path is not None else default_path()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
-            self.db = sqlite3.connect(self.path)
+            self.db = sqlite3.connect(self.path, timeout=LOCK_WAIT_S)
             self.db.execute("PRAGMA journal_mode=WAL")
             self._migrate()
+        except sqlite3.OperationalError as exc:
+            raise InputDataError(_locked(self.path, exc)) from None
         except sqlite3.DatabaseError as exc:
             raise InputDataError(f"{self.path}: not an rlsar inventory ({exc})") from None
 
     def _migrate(self) -> None:
+        """Create or migrate the schema inside one write lock (``BEGIN IMMEDIATE``).
+
+        Several processes may open a new database at once: the first creates
+        it, the others wait for its lock and then find it made.
+        """
+        self.db.isolation_level = None  # explicit transactions: executescript would commit early
+        try:
+            self.db.execute("BEGIN IMMEDIATE")
+            try:
+                self._migrate_locked()
+                self.db.execute("COMMIT")
+            except BaseException:
+                self.db.execute("ROLLBACK")
+                raise
+        finally:
+            self.db.isolation_level = ""
+
+    def _migrate_locked(self) -> None:
         tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         if not tables:  # a new database: version 1, then every migration
-            with self.db:
-                self.db.executescript(_SCHEMA_V1)
-                self.db.execute("INSERT INTO meta VALUES ('schema_version', '1')")
+            _run_script(self.db, _SCHEMA_V1)
+            self.db.execute("INSERT INTO meta VALUES ('schema_version', '1')")
             tables = {"meta"}
         if "meta" not in tables:
             raise InputDataError(f"{self.path}: not an rlsar inventory (no meta table)")
-        version = int(self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()[0])
+        row = self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        try:
+            version = int(row[0])
+        except (TypeError, ValueError):
+            raise InputDataError(f"{self.path}: the inventory's meta table is damaged "
+                                 f"(schema_version {None if row is None else row[0]!r})") from None
         if version > SCHEMA_VERSION:
             raise InputDataError(
                 f"{self.path}: inventory schema {version} is newer than this rlsar ({SCHEMA_VERSION})")
-        with self.db:
-            for v in range(version + 1, SCHEMA_VERSION + 1):
-                self.db.executescript(_MIGRATIONS[v])
-            self.db.execute("UPDATE meta SET value=? WHERE key='schema_version'", (str(SCHEMA_VERSION),))
+        for v in range(version + 1, SCHEMA_VERSION + 1):
+            _run_script(self.db, _MIGRATIONS[v])
+        self.db.execute("UPDATE meta SET value=? WHERE key='schema_version'", (str(SCHEMA_VERSION),))
+
+    @contextmanager
+    def _write(self) -> Iterator[None]:
+        """One transaction; a lock held past ``LOCK_WAIT_S`` is one :class:`InputDataError`."""
+        try:
+            with self.db:
+                yield
+        except sqlite3.OperationalError as exc:
+            raise InputDataError(_locked(self.path, exc)) from None
 
     @property
     def schema_version(self) -> int:
@@ -122,7 +167,7 @@ class Inventory:
     def start_run(self, command: str, *, planner: str | None = None, source: str | None = None,
                   settings: dict[str, Any] | None = None) -> int:
         """Record the start of a run; returns its id."""
-        with self.db:
+        with self._write():
             cur = self.db.execute(
                 "INSERT INTO runs (started_at, command, planner, source, settings) VALUES (?,?,?,?,?)",
                 (time.time(), command, planner, source, json.dumps(settings) if settings else None))
@@ -136,7 +181,7 @@ class Inventory:
                  *(finite_or_none(v) for v in e.interval), finite_or_none(e.dop), int(e.converged), e.reads,
                  *(finite_or_none(v) for v in e.region))
                 for e in estimates if e.reads > 0]
-        with self.db:
+        with self._write():
             self.db.executemany(
                 "INSERT INTO estimates (run_id, epc, t, step, x, y, z, cx, cy, cz, dop, converged, "
                 "reads, region_cx, region_cy, region_cz) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
@@ -152,7 +197,7 @@ class Inventory:
         """Close a run: update each converged tag's position; returns the EPCs flagged as moved."""
         now = time.time()
         moved: list[str] = []
-        with self.db:
+        with self._write():
             for e in estimates:
                 if not e.converged or e.position is None:
                     continue
@@ -216,12 +261,23 @@ class Inventory:
 
 
 class InventoryRecorder:
-    """A session listener that writes every scan to the inventory as it arrives."""
+    """A session listener that writes every scan to the inventory as it arrives.
+
+    A write that fails (another writer held the lock past ``LOCK_WAIT_S``)
+    does not end the session: ``error`` keeps the one-line reason, nothing
+    more is written, and the session's own result is unaffected.
+    """
 
     def __init__(self, inventory: Inventory, run_id: int) -> None:
         self.inventory = inventory
         self.run_id = run_id
+        self.error: str | None = None
 
     def __call__(self, event: StepEvent) -> None:
         """Store the scan's estimates."""
-        self.inventory.record(self.run_id, event.step, event.estimates)
+        if self.error is not None:
+            return
+        try:
+            self.inventory.record(self.run_id, event.step, event.estimates)
+        except InputDataError as exc:
+            self.error = str(exc)

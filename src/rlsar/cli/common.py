@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from rlsar.config import DEFAULT_MAX_STEPS
+from rlsar.errors import RlsarError
 
 EXIT_BAD_INPUT = 2
 
@@ -64,14 +65,23 @@ class SessionOutputs:
             self.inventory = Inventory(db_path)
             self.run_id = self.inventory.start_run(command, planner=planner, source=source,
                                                    settings=settings_to_dict(settings))
-            self.listeners.append(InventoryRecorder(self.inventory, self.run_id))
+            self.recorder = InventoryRecorder(self.inventory, self.run_id)
+            self.listeners.append(self.recorder)
 
     def finish(self, estimates, distance_m=None, all_converged=None) -> list[str]:
         """Close the run in the inventory and the twin; returns the EPCs flagged as moved."""
         moved: list[str] = []
         if self.inventory is not None:
-            moved = self.inventory.finish_run(self.run_id, estimates, total_distance_m=distance_m,
-                                              all_converged=all_converged)
+            error = self.recorder.error
+            if error is None:
+                try:
+                    moved = self.inventory.finish_run(self.run_id, estimates,
+                                                      total_distance_m=distance_m,
+                                                      all_converged=all_converged)
+                except RlsarError as exc:
+                    error = str(exc)
+            if error is not None:  # the session's result still stands and is still written
+                click.echo(f"rlsar: warning: inventory not updated: {error}", err=True)
             self.inventory.close()
         if self.twin is not None:
             self.twin.close()
