@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from rlsar.config import Settings, load_settings
+from rlsar.config import Settings, load_settings, settings_from_dict
 from rlsar.errors import ConfigError
 
 
@@ -63,3 +63,38 @@ def test_replace_validates():
     assert s.sar.max_gap_wavelengths == math.inf
     with pytest.raises(ConfigError, match="grid.dz"):
         Settings().replace("grid", dz=0.0)
+
+
+@pytest.mark.parametrize(("table", "needle"), [
+    ({"grid": {"dx": 0.001, "dy": 0.001, "dz": 0.001}}, "grid.dx, dy, dz"),
+    ({"grid": {"dx": 1e-6}}, "grid.dx, dy, dz"),
+    ({"track": {"speed_mm_min": 0.01}}, "track.speed_mm_min"),
+    ({"sim": {"read_rate_hz": 1e9}}, "sim.read_rate_hz"),
+    ({"sar": {"refine": True, "refine_factor": 100_000}}, "sar.refine_factor"),
+])
+def test_a_configuration_that_would_need_gigabytes_is_refused_before_allocating(table, needle):
+    import resource
+    import time
+
+    start, before = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(ConfigError, match="more than sar.max_memory_mb") as err:
+        settings_from_dict(table)
+    assert needle in str(err.value).split(": this configuration")[0]  # the key comes first
+    assert time.perf_counter() - start < 1.0  # refused at once, nothing allocated
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before < 100_000  # [KiB]
+
+
+def test_the_memory_budget_is_a_setting():
+    assert settings_from_dict({"grid": {"dx": 0.01, "dy": 0.01}, "sar": {"max_memory_mb": 100_000}})
+
+
+@pytest.mark.parametrize(("table", "needle"), [
+    ({"track": {"antenna_z": 0.5}}, "track.antenna_z: 0.5 m is not above the top of the region"),
+    ({"track": {"antenna_z": 1.6}}, "track.antenna_z"),
+    ({"region": {"x": [1.0, 1.0]}}, "region.x: [1.0, 1.0] has zero width"),
+    ({"region": {"y": [0.5, 0.5]}}, "region.y"),
+])
+def test_geometry_that_cannot_localize_is_refused(table, needle):
+    with pytest.raises(ConfigError) as err:
+        settings_from_dict(table)
+    assert str(err.value).startswith(needle)

@@ -66,6 +66,11 @@ class RegionConfig:
             lo, hi = getattr(self, key)
             if hi < lo:
                 raise ConfigError(f"region.{key}: upper bound {hi} is below lower bound {lo}")
+        for key in ("x", "y"):  # a flat z is a floor; a flat x or y has no aperture across it
+            lo, hi = getattr(self, key)
+            if hi == lo:
+                raise ConfigError(f"region.{key}: [{lo}, {hi}] has zero width; nothing can be "
+                                  "localized in it")
 
 
 @dataclass(frozen=True)
@@ -121,6 +126,7 @@ class SarConfig:
     region_db: float = -0.75  # [dB] below the peak: the voxels the region encloses whole
     region_level: float = 0.9  # coverage the reported region aims at (docs/pipeline.md, "Region")
     region_sigma: float = 0.473  # spread of the error over the interval's voxel box; 0.473: the box itself
+    max_memory_mb: float = 4096.0  # [MiB] a configuration estimated to need more is refused
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -141,6 +147,7 @@ class SarConfig:
         if not 0 < self.region_level < 1:
             raise ConfigError(f"sar.region_level: must be in (0, 1), got {self.region_level}")
         _positive("sar.region_sigma", self.region_sigma)
+        _positive("sar.max_memory_mb", self.max_memory_mb)
 
     @property
     def interval_ratio(self) -> float:
@@ -263,9 +270,16 @@ class Settings:
     camera: CameraConfig = field(default_factory=CameraConfig)
 
     def check(self) -> None:
-        """Raise ConfigError, naming the key, if a value is out of range."""
+        """Raise ConfigError, naming the key, if a value is out of range or too costly."""
         for f in dataclasses.fields(self):
             getattr(self, f.name).check()
+        if not self.track.antenna_z > self.region.z[1]:
+            raise ConfigError(
+                f"track.antenna_z: {self.track.antenna_z} m is not above the top of the region "
+                f"(region.z up to {self.region.z[1]} m); the antenna must look down on every tag")
+        from rlsar.config.budget import check_memory
+
+        check_memory(self)
 
     def replace(self, section: str, **values: Any) -> Settings:
         """A copy with some keys of one section changed, validated."""
