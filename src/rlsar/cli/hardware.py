@@ -66,12 +66,12 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
     """The edge agent: drives the track and the reader for a server over ZeroMQ."""
     from rlsar.devices.edge import EdgeAgent
     from rlsar.experiments.episode import load_scene
-    from rlsar.sim.scene import settings_for_scene
+    from rlsar.sim.scene import settings_on_a_real_track
 
     settings = load_settings(config_path)
     scene = load_scene(scene_path) if scene_path else None
-    if scene is not None:
-        settings = settings_for_scene(settings, scene)
+    if scene is not None:  # the configuration bounds the real track, whatever the scene says
+        settings = settings_on_a_real_track(settings, scene)
     scanner, track, emulator = _local_scanner(track_url, reader_url, scene, settings, seed, record)
     agent = EdgeAgent(scanner, bind, keys=keys_dir,
                       track_bounds={"x": list(settings.track.x), "y": list(settings.track.y)})
@@ -113,7 +113,7 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     from rlsar.experiments.episode import Episode, load_scene
     from rlsar.planning.registry import make_planner
     from rlsar.session import Session
-    from rlsar.sim.scene import settings_for_scene
+    from rlsar.sim.scene import settings_on_a_real_track
 
     if (edge_url is None) == (track_url is None):
         raise click.UsageError("give either --edge or --track with --reader")
@@ -121,8 +121,8 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
         raise click.UsageError("--track needs --reader")
     settings = load_settings(config_path)
     scene = load_scene(scene_path) if scene_path else None
-    if scene is not None:
-        settings = settings_for_scene(settings, scene)
+    if scene is not None:  # the configuration bounds the real track, whatever the scene says
+        settings = settings_on_a_real_track(settings, scene)
     chosen = make_planner(planner)
     target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
     closers = []

@@ -31,11 +31,18 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from rlsar.devices.protocol import (
+    MAX_MESSAGE_BYTES,
+    PROTOCOL_VERSION,
+    ProtocolError,
+    error_text,
+    parse_trajectory,
+    split_frames,
+)
 from rlsar.errors import ConfigError, LinkError, RlsarError
 from rlsar.records import LogAppender, Move, Reads, ScanLog, trajectory_to_list
 from rlsar.scanner import LiveScanner
 
-PROTOCOL_VERSION = 1
 HEARTBEAT_S = 1.0  # [s] edge heartbeat while a scan runs
 TIMEOUT_S = 5.0  # [s] silence after which the server gives the edge up
 CHUNK_S = 0.25  # [s] the edge batches rows this long before sending
@@ -141,6 +148,7 @@ class EdgeAgent:
         self.auth = None
         self.sock = self.ctx.socket(zmq.ROUTER)
         self.sock.setsockopt(zmq.LINGER, 0)
+        self.sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES + 1024)  # bigger: dropped unread
         if keys is not None:
             from zmq.auth.thread import ThreadAuthenticator
 
@@ -155,9 +163,9 @@ class EdgeAgent:
             self.close()
             raise LinkError(f"{bind}: cannot bind ({exc})") from None
 
-    def _send(self, ident: bytes, msg: dict[str, Any]) -> None:
+    def _send(self, envelope: list[bytes], msg: dict[str, Any]) -> None:
         msg = {"v": PROTOCOL_VERSION, **msg}
-        self.sock.send_multipart([ident, json.dumps(msg).encode()])
+        self.sock.send_multipart([*envelope, json.dumps(msg).encode()])
 
     def serve(self, max_requests: int | None = None) -> None:
         """Answer requests until stopped (or after ``max_requests`` scans)."""
@@ -175,28 +183,40 @@ class EdgeAgent:
         while not self._stop.is_set():
             if not dict(poller.poll(POLL_MS)):
                 continue
-            ident, raw = self.sock.recv_multipart()
-            try:
-                msg = json.loads(raw)
-            except ValueError:
-                self._send(ident, {"type": "error", "message": "not JSON"})
-                continue
-            if msg.get("v") != PROTOCOL_VERSION:
-                self._send(ident, {"type": "error",
-                                   "message": f"protocol {msg.get('v')} != {PROTOCOL_VERSION}"})
-                continue
-            if msg.get("type") == "hello":
-                self._send(ident, {"type": "hello", "track": self.track_bounds,
-                                   "position": list(self.scanner.position)})
-            elif msg.get("type") == "scan":
-                self._scan(ident, [Move(**m) for m in msg["trajectory"]])
+            frames = self.sock.recv_multipart()
+            if self._answer(frames):
                 served += 1
                 if max_requests is not None and served >= max_requests:
                     return
-            else:
-                self._send(ident, {"type": "error", "message": f"unknown type {msg.get('type')}"})
 
-    def _scan(self, ident: bytes, moves: list[Move]) -> None:
+    def _answer(self, frames: list[bytes]) -> bool:
+        """Act on one message, or answer it with an error; True when a scan was served.
+
+        Nothing a peer sends can end the edge: every message is checked
+        (:mod:`rlsar.devices.protocol`) before anything moves.
+        """
+        try:
+            envelope, msg = split_frames(frames)
+        except ProtocolError as exc:
+            if frames and frames[0]:
+                self._send(frames[:1], {"type": "error", "message": error_text(exc)})
+            return False
+        try:
+            if msg["type"] == "hello":
+                self._send(envelope, {"type": "hello", "track": self.track_bounds,
+                                      "position": list(self.scanner.position)})
+                return False
+            if msg["type"] == "scan":
+                moves = parse_trajectory(msg.get("trajectory"), self.track_bounds)
+                self._scan(envelope, moves)
+                return True
+            raise ProtocolError(f"unknown type {msg['type']!r}")
+        except ProtocolError as exc:
+            self._send(envelope, {"type": "error", "message": error_text(exc)})
+            return False
+
+    def _scan(self, ident: list[bytes], moves: list[Move]) -> None:
+        """Fly the moves, streaming rows; any exception ends the scan with an error, never "done"."""
         events: queue.Queue = queue.Queue()
         result: dict[str, Any] = {}
 
@@ -205,6 +225,8 @@ class EdgeAgent:
                 result["log"] = self.scanner.scan(moves)
             except RlsarError as exc:
                 result["error"] = str(exc)
+            except Exception as exc:  # a scan's failure is its reply, never a crash of the edge
+                result["error"] = f"scan failed: {error_text(exc)}"
             finally:
                 events.put(None)
 
@@ -234,7 +256,8 @@ class EdgeAgent:
         else:
             self._send(ident, {"type": "done", "position": list(self.scanner.position)})
 
-    def _send_new(self, ident: bytes, log: ScanLog, sent_fb: int, sent_reads: int) -> tuple[int, int]:
+    def _send_new(self, ident: list[bytes], log: ScanLog, sent_fb: int,
+                  sent_reads: int) -> tuple[int, int]:
         fb = log.feedback
         if len(fb) > sent_fb:
             rows = np.column_stack([fb.t, fb.x, fb.y])[sent_fb:].tolist()

@@ -56,12 +56,12 @@ class HardwareScanner:
 
     def scan(self, trajectory: Sequence[Move]) -> ScanLog:
         """Fly the moves, reading where flagged; on a fault raise ScanAborted with what was kept."""
-        for i, m in enumerate(trajectory):  # refuse the whole trajectory before moving at all
-            self.track.track.require(m.x, m.y, f"move {i + 1}")
         fb_rows: list[tuple[float, float, float]] = []
         read_parts: list[Reads] = []
-        with self._lock:
+        with self._lock:  # a refused scan reports nothing, not the last scan's rows
             self._fb_rows, self._read_parts = fb_rows, read_parts
+        for i, m in enumerate(trajectory):  # refuse the whole trajectory before moving at all
+            self.track.track.require(m.x, m.y, f"move {i + 1}")
         reading = threading.Event()
         out = LogAppender(self.record) if self.record is not None else None
 
@@ -98,6 +98,9 @@ class HardwareScanner:
         except RlsarError as exc:
             self.track.hold()
             raise ScanAborted(f"scan stopped: {exc}", log()) from None
+        except Exception as exc:  # any other fault stops the motion just the same
+            self.track.hold()
+            raise ScanAborted(f"scan stopped: {type(exc).__name__}: {exc}", log()) from exc
         finally:
             self.reader.stop()
             if out is not None:

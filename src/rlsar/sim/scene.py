@@ -210,6 +210,27 @@ def settings_for_scene(settings: Settings, scene: Scene) -> Settings:
     return out
 
 
+def settings_on_a_real_track(settings: Settings, scene: Scene) -> Settings:
+    """Settings for a real track with a scene behind the simulated reader (``--reader sim``).
+
+    The scene gives the region; the track is the real one, so its bounds are
+    the tighter of the configuration's and the scene's, and the antenna height
+    is the configuration's. A scene whose track does not overlap the
+    configured one is refused.
+    """
+    merged = settings_for_scene(settings, scene)
+    real, wanted = settings.track, merged.track
+    x = (max(real.x[0], wanted.x[0]), min(real.x[1], wanted.x[1]))
+    y = (max(real.y[0], wanted.y[0]), min(real.y[1], wanted.y[1]))
+    if not (x[1] > x[0] and y[1] > y[0]):
+        raise InputDataError(
+            f"scene track x {list(wanted.x)}, y {list(wanted.y)} does not overlap the configured "
+            f"track x {list(real.x)}, y {list(real.y)}")
+    out = dataclasses.replace(merged, track=dataclasses.replace(real, x=x, y=y))
+    out.check()
+    return out
+
+
 def check_scene_in_region(scene: Scene, settings: Settings, source: str = "scene") -> None:
     """Refuse a scene with a tag outside the localization region or above the antenna."""
     r = settings.region
