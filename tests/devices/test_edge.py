@@ -184,3 +184,30 @@ def test_a_missing_key_folder_is_one_line_for_edge_and_run(tmp_path):
                                "--bind", f"tcp://127.0.0.1:{_port()}", "--keys", str(missing)),
                           capture_output=True, text=True, timeout=60)
     _one_line_error(edge, "server.key_secret", "not found")
+
+
+def test_the_edge_flies_within_the_configured_track_not_the_scene(tmp_path):
+    import zmq
+
+    (tmp_path / "small.toml").write_text("[track]\nx = [0.0, 1.0]\ny = [0.0, 1.0]\n")
+    port = _port()
+    proc = subprocess.Popen(
+        _cli("edge", "--track", "emulator?scale=10", "--reader", "sim", "--scene", "store",
+             "--config", str(tmp_path / "small.toml"), "--bind", f"tcp://127.0.0.1:{port}"),
+        stderr=subprocess.PIPE, text=True)
+    try:
+        assert "serving" in proc.stderr.readline()
+        sock = zmq.Context.instance().socket(zmq.DEALER)
+        sock.setsockopt(zmq.RCVTIMEO, 5000)
+        sock.setsockopt(zmq.LINGER, 0)
+        sock.connect(f"tcp://127.0.0.1:{port}")
+        sock.send(json.dumps({"v": 1, "type": "hello"}).encode())
+        assert json.loads(sock.recv())["track"] == {"x": [0.0, 1.0], "y": [0.0, 1.0]}
+        sock.send(json.dumps({"v": 1, "type": "scan", "trajectory": [{"x": 2.5, "y": 1.5}]}).encode())
+        reply = json.loads(sock.recv())
+        assert reply["type"] == "error" and "outside the track's x [0.0, 1.0]" in reply["message"]
+        sock.close()
+    finally:
+        proc.kill()
+        proc.wait()
+        proc.stderr.close()
