@@ -9,6 +9,7 @@ meaning; on any fault the driver sends a feed hold (``!``).
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from collections.abc import Callable
@@ -50,6 +51,10 @@ class GrblError(TrackError):
     """grbl reported an error or an alarm, or stopped answering."""
 
 
+class GarbledStatus(GrblError):
+    """A status report a noisy line garbled: skipped, and the status asked again."""
+
+
 @dataclass(frozen=True)
 class Status:
     """One parsed status report: state and machine position [mm]."""
@@ -68,19 +73,29 @@ def parse_status(line: str, wco_mm: tuple[float, float, float] | None) -> tuple[
     """
     m = _STATUS.match(line.strip())
     if not m:
-        raise GrblError(f"grbl: not a status report: {line!r}")
+        raise GarbledStatus(f"grbl: not a status report: {line!r}")
     fields = dict(f.split(":", 1) for f in m.group(2).split("|") if ":" in f)
-    if "WCO" in fields:
-        wco_mm = tuple(float(v) for v in fields["WCO"].split(","))[:3]  # type: ignore[assignment]
-    if "MPos" in fields:
-        pos = tuple(float(v) for v in fields["MPos"].split(","))[:3]
-    elif "WPos" in fields:
-        wpos = tuple(float(v) for v in fields["WPos"].split(","))[:3]
-        offset = wco_mm or (0.0, 0.0, 0.0)
-        pos = tuple(w + o for w, o in zip(wpos, offset, strict=True))  # MPos = WPos + WCO
-    else:
-        raise GrblError(f"grbl: status report without a position: {line!r}")
+    try:
+        if "WCO" in fields:
+            wco_mm = _xyz(fields["WCO"])
+        if "MPos" in fields:
+            pos = _xyz(fields["MPos"])
+        elif "WPos" in fields:
+            offset = wco_mm or (0.0, 0.0, 0.0)
+            pos = tuple(w + o for w, o in zip(_xyz(fields["WPos"]), offset, strict=True))  # WPos+WCO
+        else:
+            raise GarbledStatus(f"grbl: status report without a position: {line!r}")
+    except ValueError:
+        raise GarbledStatus(f"grbl: garbled status report: {line!r}") from None
     return Status(m.group(1).split(":")[0], pos), wco_mm  # type: ignore[arg-type]
+
+
+def _xyz(text: str) -> tuple[float, float, float]:
+    """Three comma-separated numbers; anything else (a garbled byte) is a ValueError."""
+    values = [float(v) for v in text.split(",")]
+    if len(values) < 3 or not all(math.isfinite(v) for v in values):
+        raise ValueError(text)
+    return (values[0], values[1], values[2])
 
 
 def open_serial(url: str, timeout_s: float = 0.05):
@@ -121,6 +136,7 @@ class GrblTrack:
         self._wco: tuple[float, float, float] | None = None
         self._buffer = b""
         self.position_m: tuple[float, float] = (0.0, 0.0)
+        self.garbled_reports = 0  # status reports skipped because a byte was garbled
 
     # ---------------------------------------------------------------- lines
     def _readline(self, timeout_s: float) -> str | None:
@@ -187,6 +203,7 @@ class GrblTrack:
                 key, value = line.split("=", 1)
                 self.settings[key] = value.split()[0]
         self._check_travel()
+        self._check_units_and_rates()
         self.command("G21 G90")
         self.position_m = self.poll()
 
@@ -200,6 +217,18 @@ class GrblTrack:
                 raise GrblError(f"track.{axis} [{lo}, {hi}] m exceeds grbl's travel "
                                 f"{key}={self.settings[key]} mm (0 to {travel_m:g} m)")
 
+    def _check_units_and_rates(self) -> None:
+        """Refuse reports in inches ($13=1) and a max rate ($110, $111) below the scan speed."""
+        if self.settings.get("$13", "0").strip() == "1":
+            raise GrblError("grbl reports positions in inches ($13=1); rlsar works in mm: send $13=0")
+        speed = self.track.speed_mm_min
+        for key, axis in (("$110", "X"), ("$111", "Y")):
+            if key in self.settings and float(self.settings[key]) < speed:
+                raise GrblError(
+                    f"grbl's {axis} max rate {key}={self.settings[key]} mm/min is below "
+                    f"track.speed_mm_min = {speed:g}: grbl would fly slower than the scan assumes; "
+                    f"raise {key} or lower the speed")
+
     def poll(self) -> tuple[float, float]:
         """Ask for one status report and return the antenna (x, y) [m]."""
         status = self._status()
@@ -211,10 +240,15 @@ class GrblTrack:
         while True:
             line = self._readline(max(0.0, end - time.monotonic()))
             if line is None:
-                raise GrblError("grbl: no status report within 5 s (link lost?)")
+                raise GrblError(f"grbl: no status report within {LINE_TIMEOUT_S:g} s (link lost?)")
             self._check(line)
             if line.startswith("<"):
-                status, self._wco = parse_status(line, self._wco)
+                try:
+                    status, self._wco = parse_status(line, self._wco)
+                except GarbledStatus:  # a noisy line: skip it and ask again, within the deadline
+                    self.garbled_reports += 1
+                    self._write(b"?")
+                    continue
                 if status.state.startswith("Alarm"):
                     raise GrblError("grbl: in alarm state (unlock with $X after checking the track)")
                 return status
