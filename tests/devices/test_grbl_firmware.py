@@ -115,3 +115,21 @@ def test_a_garbled_status_report_is_skipped_and_polled_again():
     assert track.garbled_reports == 1 and track.port.asked == 2
 
 
+
+
+@pytest.mark.slow  # over 5 s: four moves on the real firmware
+@pytest.mark.parametrize("report", ["$10=1", "$10=0"])  # machine or work positions reported
+@pytest.mark.parametrize("offset", ["G10 L2 P1 X7 Y3", "G92 X5 Y5"])  # a G54 or a G92 work offset
+def test_a_work_offset_changes_nothing_setpoints_are_track_coordinates(board, report, offset):
+    _configure(board, report)
+    track = GrblTrack(board, SMALL)
+    track.connect()
+    track.command(offset)  # an everyday state of a real gantry, set after the driver connected
+    track.close()
+    track = GrblTrack(board, SMALL)
+    track.connect()  # a reset: the driver reads the offsets in force ($#)
+    rows = []
+    track.move_to(0.03, 0.02, 400.0, lambda t, x, y: rows.append((t, x, y)))  # arrives, no hang
+    assert abs(rows[-1][1] - 0.03) < 1e-3 and abs(rows[-1][2] - 0.02) < 1e-3
+    assert abs(track.poll()[0] - 0.03) < 1e-3
+    track.close()

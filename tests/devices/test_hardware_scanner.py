@@ -52,7 +52,7 @@ def test_alarm_mid_scan_stops_and_keeps_what_was_read(tmp_path):
             scanner.scan([Move(2.0, 0.0, 1000), Move(2.0, 1.0, 1000)])
         assert len(info.value.log.reads) > 0
         assert len(read_reads(tmp_path / "measurements.csv")) == len(info.value.log.reads)
-        assert emu.lines[-1].startswith("G1")  # nothing more was sent after the alarm
+        assert emu.lines[-1].startswith("G53 G1")  # nothing more was sent after the alarm
     finally:
         emu.stop()
 

@@ -205,7 +205,23 @@ class GrblTrack:
         self._check_travel()
         self._check_units_and_rates()
         self.command("G21 G90")
+        self._wco = self._work_offset()
         self.position_m = self.poll()
+
+    def _work_offset(self) -> tuple[float, float, float]:
+        """The work offset in force after a reset, WCO = G54 + G92 [mm], from ``$#``.
+
+        Needed when the board reports work positions (``$10=0``): grbl sends WCO
+        only now and then, and until it does a WPos cannot be turned into a
+        machine position. (A reset selects G54.)
+        """
+        offsets: dict[str, tuple[float, ...]] = {}
+        for line in self.command("$#"):
+            m = re.match(r"\[(G54|G92):([-0-9.,]+)", line)
+            if m:
+                offsets[m.group(1)] = tuple(float(v) for v in m.group(2).split(","))
+        g54, g92 = offsets.get("G54", (0.0,) * 3), offsets.get("G92", (0.0,) * 3)
+        return (g54[0] + g92[0], g54[1] + g92[1], g54[2] + g92[2])
 
     def _check_travel(self) -> None:
         """Refuse track bounds beyond grbl's own maximum travel ($130 for X, $131 for Y)."""
@@ -272,7 +288,9 @@ class GrblTrack:
         """
         self.track.require(x, y)
         try:
-            self.command(f"G1 X{x * 1000:.3f} Y{y * 1000:.3f} F{speed_mm_min:.1f}")
+            # G53: the setpoint in machine coordinates, the frame of MPos and of the track, so a
+            # work offset (G54, G92) on the board changes nothing (docs/formats.md, frames)
+            self.command(f"G53 G1 X{x * 1000:.3f} Y{y * 1000:.3f} F{speed_mm_min:.1f}")
             period = 1.0 / self.poll_hz
             while True:
                 t = self.clock()

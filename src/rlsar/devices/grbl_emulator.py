@@ -23,7 +23,7 @@ import tty
 GREETING = "Grbl 1.1h ['$' for help]"
 SETTINGS = ["$0=10", "$1=25", "$100=80.000", "$101=80.000", "$110=24000.000", "$111=24000.000",
             "$130=3000.000", "$131=2000.000"]
-_MOVE = re.compile(r"^G0?1(?![0-9])")
+_MOVE = re.compile(r"^(G53)?G0?1(?![0-9])")  # G53: machine coordinates (no offsets here)
 
 
 class GrblEmulator:
@@ -144,6 +144,10 @@ class GrblEmulator:
             for s in SETTINGS:
                 self._send(s)
             self._send("ok")
+        elif upper == "$#":  # no work offsets on this board: machine and work coordinates agree
+            for name in ("G54", "G55", "G56", "G57", "G58", "G59", "G28", "G30", "G92"):
+                self._send(f"[{name}:0.000,0.000,0.000]")
+            self._send("ok")
         elif upper == "$X":
             self._alarm = False
             self._state = "Idle"
@@ -154,7 +158,7 @@ class GrblEmulator:
         elif upper.startswith("G21") or upper.startswith("G90"):
             self._send("ok")
         elif _MOVE.match(upper):
-            words = dict(re.findall(r"([XYZF])(-?\d+(?:\.\d*)?)", upper))
+            words = dict(re.findall(r"([XYZF])(-?\d+(?:\.\d*)?)", _MOVE.sub("", upper)))
             if "F" not in words:
                 self._send("error:22")
                 return
