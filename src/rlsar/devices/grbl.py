@@ -23,6 +23,7 @@ POLL_HZ = 10.0  # [Hz] status polling while moving (grbl wiki: 5 Hz recommended,
 ARRIVAL_TOLERANCE_M = 0.0005  # [m] Idle within this of the setpoint counts as arrived
 GREETING_TIMEOUT_S = 5.0
 LINE_TIMEOUT_S = 5.0
+STATUS_RETRY_S = 0.5  # [s] a status report not answered within this is asked for again
 
 GRBL_ERRORS = {
     1: "G-code words consist of a letter and a value; letter was not found",
@@ -251,13 +252,22 @@ class GrblTrack:
         return (status.mpos_mm[0] / 1000.0, status.mpos_mm[1] / 1000.0)
 
     def _status(self) -> Status:
+        """One status report; a lost or garbled one is asked for again until ``LINE_TIMEOUT_S``."""
         self._write(b"?")
         end = time.monotonic() + LINE_TIMEOUT_S
         while True:
-            line = self._readline(max(0.0, end - time.monotonic()))
-            if line is None:
+            now = time.monotonic()
+            if now >= end:
                 raise GrblError(f"grbl: no status report within {LINE_TIMEOUT_S:g} s (link lost?)")
+            line = self._readline(min(STATUS_RETRY_S, end - now))
+            if line is None:  # the "?" or its answer was lost on the line: ask again
+                self._write(b"?")
+                continue
             self._check(line)
+            if not line.startswith("<") and ("Pos:" in line or line.endswith(">")):
+                self.garbled_reports += 1  # a report whose first byte was garbled
+                self._write(b"?")
+                continue
             if line.startswith("<"):
                 try:
                     status, self._wco = parse_status(line, self._wco)
