@@ -8,7 +8,7 @@ import tomllib
 from pathlib import Path
 from typing import Any, get_type_hints
 
-from rlsar.config.sections import Settings, Span
+from rlsar.config.sections import Settings, SimConfig, Span
 from rlsar.errors import ConfigError
 
 PACKAGED_CONFIGS = ("calibrated", "realistic")  # data/NAME.toml, given by name instead of a path
@@ -82,8 +82,8 @@ def _section_from_dict(section: str, cls: type, values: dict[str, Any]) -> Any:
         if key not in known:
             raise ConfigError(f"unknown key {name} (known: {', '.join(sorted(known))})")
         kwargs[key] = _coerce(name, hints[key], value)
-    if hasattr(cls, "preset_defaults"):
-        kwargs = cls.preset_defaults(kwargs)
+    if cls is SimConfig:  # a preset implies keys the file did not give
+        kwargs = SimConfig.preset_defaults(kwargs)
     return cls(**kwargs)
 
 
