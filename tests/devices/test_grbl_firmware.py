@@ -4,6 +4,7 @@ The firmware's simulator is a developer tool beside the project (``../shared/too
 these tests build and run it when it is there and skip, saying so, when it is not.
 """
 
+import os
 import signal
 import subprocess
 import sys
@@ -15,7 +16,9 @@ import pytest
 from rlsar.config import TrackConfig
 from rlsar.devices.grbl import GarbledStatus, GrblError, GrblTrack, parse_status
 
-GRBL_SIM = Path(__file__).resolve().parents[3] / "shared" / "tools" / "grbl-sim"
+# beside the project, or wherever RLSAR_GRBL_SIM says (a clone elsewhere, as CI makes)
+GRBL_SIM = Path(os.environ.get("RLSAR_GRBL_SIM")
+                or Path(__file__).resolve().parents[3] / "shared" / "tools" / "grbl-sim")
 SMALL = TrackConfig(x=(0.0, 0.05), y=(0.0, 0.05), antenna_z=2.4, speed_mm_min=400.0)
 
 

@@ -64,6 +64,7 @@ class HardwareScanner:
             self.track.track.require(m.x, m.y, f"move {i + 1}")
         reading = threading.Event()
         out = LogAppender(self.record) if self.record is not None else None
+        observe = self.reader.observe if isinstance(self.reader, PositionFedReader) else None
 
         def on_reads(reads: Reads) -> None:
             if not reading.is_set() or not len(reads):
@@ -78,8 +79,8 @@ class HardwareScanner:
                 fb_rows.append((t, x, y))
                 if out is not None:
                     out.feedback([(t, x, y)])
-            if isinstance(self.reader, PositionFedReader):
-                self.reader.observe(t, x, y)
+            if observe is not None:  # asked once per scan, not per feedback row
+                observe(t, x, y)
 
         def log() -> ScanLog:
             with self._lock:
