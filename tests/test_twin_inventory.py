@@ -214,3 +214,60 @@ def test_a_damaged_meta_table_is_one_line(tmp_path):
     con.close()
     with pytest.raises(InputDataError, match="meta table is damaged"):
         Inventory(db)
+
+
+@pytest.fixture
+def read_only_folder(tmp_path):
+    """A folder and its files that this process cannot write: ``chattr +i`` as root, mode 0555 else."""
+    import os
+    import shutil
+    import subprocess
+
+    folder = tmp_path / "archive"
+    folder.mkdir()
+
+    def lock():
+        files = [str(p) for p in folder.iterdir()]
+        if os.geteuid() != 0:
+            for f in files:
+                os.chmod(f, 0o444)
+            os.chmod(folder, 0o555)
+            return
+        if shutil.which("chattr") is None:
+            pytest.skip("running as root without chattr: no way to make a file read-only to root")
+        done = subprocess.run(["chattr", "+i", *files, str(folder)], capture_output=True)
+        if done.returncode != 0:
+            pytest.skip(f"this filesystem has no immutable flag ({done.stderr.decode().strip()})")
+
+    yield folder, lock
+    if os.geteuid() == 0:
+        subprocess.run(["chattr", "-i", *map(str, folder.iterdir()), str(folder)], capture_output=True)
+    else:
+        os.chmod(folder, 0o755)
+
+
+def test_a_read_only_inventory_can_be_listed_shown_and_exported(read_only_folder, capsys):
+    folder, lock = read_only_folder
+    db = folder / "inv.sqlite"
+    inv = Inventory(db)
+    run = inv.start_run("simulate")
+    estimate = TagEstimate("A", (1.0, 1.0, 0.5), (0.1, 0.1, 0.2), 0.05, True, 10, 10, (0.1, 0.1, 0.2))
+    inv.record(run, 0, [estimate])
+    inv.finish_run(run, [estimate])
+    inv.close()
+    before = db.read_bytes()
+    lock()  # a read-only mount, an archived copy: the folder and the file
+    with pytest.raises(sqlite3.OperationalError):
+        sqlite3.connect(db).execute("CREATE TABLE probe (x)")  # truly not writable, even by root
+    for args in (["inventory", "list"], ["inventory", "show", "A"], ["inventory", "export", "--csv", "-"]):
+        assert main([*args, "--db", str(db)]) == 0, args
+    out = capsys.readouterr().out
+    assert out.count("1.00") >= 3 and "run_id,epc" in out
+    assert db.read_bytes() == before and sorted(p.name for p in folder.iterdir()) == ["inv.sqlite"]
+
+
+def test_listing_a_missing_inventory_is_one_line_and_creates_nothing(tmp_path, capsys):
+    db = tmp_path / "nowhere" / "inv.sqlite"
+    assert main(["inventory", "list", "--db", str(db)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no inventory here" in err and not db.parent.exists()

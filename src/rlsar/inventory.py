@@ -21,6 +21,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from urllib.parse import quote
 
 from rlsar.errors import InputDataError
 from rlsar.records.files import finite_or_none
@@ -99,8 +100,12 @@ class TagRecord:
 class Inventory:
     """An open inventory database."""
 
-    def __init__(self, path: str | Path | None = None) -> None:
+    def __init__(self, path: str | Path | None = None, *, readonly: bool = False) -> None:
         self.path = Path(path) if path is not None else default_path()
+        self.readonly = readonly
+        if readonly:
+            self.db = self._open_readonly()
+            return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self.db = sqlite3.connect(self.path, timeout=LOCK_WAIT_S)
@@ -110,6 +115,48 @@ class Inventory:
             raise InputDataError(_locked(self.path, exc)) from None
         except sqlite3.DatabaseError as exc:
             raise InputDataError(f"{self.path}: not an rlsar inventory ({exc})") from None
+
+    def _open_readonly(self) -> sqlite3.Connection:
+        """Open for reading only (``list``, ``show``, ``export``): nothing is created or migrated.
+
+        A WAL database opened read-only needs its ``-shm`` file; where the
+        folder is read-only too (a read-only mount, an archive) and that file
+        cannot be made, the database is opened as immutable: no process can
+        be writing a WAL beside it then.
+        """
+        if not self.path.is_file():
+            raise InputDataError(f"{self.path}: no inventory here")
+        uri = f"file:{quote(str(self.path.resolve()))}?mode=ro"
+        db = None
+        try:
+            for suffix in ("", "&immutable=1"):
+                db = sqlite3.connect(uri + suffix, uri=True, timeout=LOCK_WAIT_S)
+                try:
+                    version = self._stored_version(db)
+                    break
+                except sqlite3.OperationalError:
+                    db.close()
+                    if suffix:
+                        raise
+        except sqlite3.DatabaseError as exc:
+            raise InputDataError(f"{self.path}: cannot read the inventory ({exc})") from None
+        if version != SCHEMA_VERSION:
+            db.close()
+            raise InputDataError(f"{self.path}: inventory schema {version}, this rlsar reads "
+                                 f"{SCHEMA_VERSION}; open it once with a writing command to migrate")
+        return db
+
+    def _stored_version(self, db: sqlite3.Connection) -> int:
+        """The schema version in ``meta``; a missing or damaged one is one InputDataError."""
+        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if "meta" not in tables:
+            raise InputDataError(f"{self.path}: not an rlsar inventory (no meta table)")
+        row = db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        try:
+            return int(row[0])
+        except (TypeError, ValueError):
+            raise InputDataError(f"{self.path}: the inventory's meta table is damaged "
+                                 f"(schema_version {None if row is None else row[0]!r})") from None
 
     def _migrate(self) -> None:
         """Create or migrate the schema inside one write lock (``BEGIN IMMEDIATE``).
@@ -134,15 +181,7 @@ class Inventory:
         if not tables:  # a new database: version 1, then every migration
             _run_script(self.db, _SCHEMA_V1)
             self.db.execute("INSERT INTO meta VALUES ('schema_version', '1')")
-            tables = {"meta"}
-        if "meta" not in tables:
-            raise InputDataError(f"{self.path}: not an rlsar inventory (no meta table)")
-        row = self.db.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
-        try:
-            version = int(row[0])
-        except (TypeError, ValueError):
-            raise InputDataError(f"{self.path}: the inventory's meta table is damaged "
-                                 f"(schema_version {None if row is None else row[0]!r})") from None
+        version = self._stored_version(self.db)
         if version > SCHEMA_VERSION:
             raise InputDataError(
                 f"{self.path}: inventory schema {version} is newer than this rlsar ({SCHEMA_VERSION})")

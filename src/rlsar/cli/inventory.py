@@ -21,7 +21,7 @@ def inventory_list(db_path: Path | None) -> None:
     """Every known tag, its latest converged position, and whether it moved."""
     from rlsar.inventory import Inventory
 
-    inv = Inventory(db_path)
+    inv = Inventory(db_path, readonly=True)
     click.echo(f"{'EPC':<26}{'x':>7}{'y':>7}{'z':>7}  {'moved':<6}converged at")
     for t in inv.tags():
         pos = ["-" if v is None else f"{v:.2f}" for v in (t.x, t.y, t.z)]
@@ -39,7 +39,7 @@ def inventory_show(epc: str, db_path: Path | None) -> None:
     """The estimate history of one tag."""
     from rlsar.inventory import Inventory
 
-    inv = Inventory(db_path)
+    inv = Inventory(db_path, readonly=True)
     rows = inv.history(epc)
     inv.close()
     if not rows:
@@ -60,7 +60,7 @@ def inventory_export(csv_out: str, db_path: Path | None) -> None:
     """Every stored estimate as CSV."""
     from rlsar.inventory import Inventory
 
-    inv = Inventory(db_path)
+    inv = Inventory(db_path, readonly=True)
     n = inv.export_csv(csv_out)
     inv.close()
     if csv_out != "-":
