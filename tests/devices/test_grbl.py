@@ -38,7 +38,7 @@ def test_moves_arrive_in_mm_at_the_feed_and_feedback_is_parsed(emulator):
 
 
 def test_work_positions_become_machine_positions():
-    emu = GrblEmulator(time_scale=20.0, wco_mm=(100.0, 50.0, 0.0)).start()
+    emu = GrblEmulator(time_scale=20.0, wco_mm=(100.0, 50.0, 0.0), settings={"$10": "0"}).start()
     try:
         track = GrblTrack(emu.port_url, TrackConfig())
         track.connect()
@@ -89,6 +89,84 @@ def test_a_silent_port_is_a_clear_error():
 
 def test_track_bounds_beyond_grbls_travel_are_refused(emulator):
     track = GrblTrack(emulator.port_url, TrackConfig(x=(0.0, 3.5)))
-    with pytest.raises(GrblError, match=r"track.x \[0.0, 3.5\] m exceeds grbl's travel \$130"):
+    with pytest.raises(GrblError, match=r"track.x \[0, 3.5\] m .* outside grbl's travel \[0, 3\] m \(\$130="):
         track.connect()
     assert emulator.moves == []
+
+
+HOMING = {"$22": "1", "$20": "1", "$130": "3000.000", "$131": "2000.000", "$25": "6000.000",
+          "$24": "6000.000", "$27": "0.500"}
+HOMED = TrackConfig(machine_origin=(-3.0, -2.0), home=True)  # the track is the negative travel
+
+
+def test_homing_opt_in_homes_at_connect_and_maps_the_track_onto_negative_machine_space():
+    emu = GrblEmulator(time_scale=50.0, settings=HOMING).start()
+    try:
+        track = GrblTrack(emu.port_url, HOMED)
+        track.connect()  # locked in Alarm at power-up; $H homes to machine 0
+        assert "$H" in emu.lines and track.position_m == pytest.approx((3.0, 2.0))
+        rows = []
+        track.move_to(0.5, 0.25, 6000.0, lambda t, x, y: rows.append((x, y)))
+        assert emu.moves[-1][:2] == pytest.approx((-2500.0, -1750.0))  # machine = track + origin
+        assert rows[-1] == pytest.approx((0.5, 0.25), abs=1e-6)  # feedback in track coordinates
+    finally:
+        emu.stop()
+
+
+def test_homing_off_at_the_board_or_not_asked_for_is_one_line():
+    emu = GrblEmulator(settings=HOMING).start()
+    try:
+        with pytest.raises(GrblError, match=r"locked in Alarm until homed.*\$H.*\$X"):
+            GrblTrack(emu.port_url, TrackConfig(machine_origin=(-3.0, -2.0))).connect()
+    finally:
+        emu.stop()
+    emu = GrblEmulator().start()
+    try:
+        with pytest.raises(GrblError, match=r"track.home = true but homing is disabled.*\$22=0"):
+            GrblTrack(emu.port_url, TrackConfig(home=True)).connect()
+    finally:
+        emu.stop()
+
+
+def test_a_track_outside_the_negative_travel_is_refused_with_the_origin_to_use():
+    emu = GrblEmulator(time_scale=50.0, settings=HOMING).start()
+    try:
+        with pytest.raises(GrblError, match=r"outside grbl's travel \[-3, 0\] m .*set "
+                                            r"track.machine_origin x to -3"):
+            GrblTrack(emu.port_url, TrackConfig(home=True)).connect()
+        assert emu.moves == []
+    finally:
+        emu.stop()
+
+
+@pytest.mark.slow  # waits out the homing bound: about 5 s
+def test_a_homing_cycle_that_never_finds_its_switch_is_reset_within_its_bound():
+    emu = GrblEmulator(settings={**HOMING, "$130": "50", "$131": "50"}, limit_switches=False).start()
+    try:
+        track = GrblTrack(emu.port_url, TrackConfig(x=(0.0, 0.05), y=(0.0, 0.05),
+                                                    machine_origin=(-0.05, -0.05), home=True))
+        with pytest.raises(GrblError, match=r"homing \(\$H\) did not finish within \d+ s"):
+            track.connect()
+        assert emu.lines.count("$H") == 1
+    finally:
+        emu.stop()
+
+
+@pytest.mark.slow  # waits out the move's bound: about 5 s
+def test_an_open_safety_door_ends_the_move_within_its_bound_with_a_feed_hold():
+    emu = GrblEmulator(time_scale=1.0).start()
+    try:
+        track = GrblTrack(emu.port_url, TrackConfig())
+        track.connect()
+        rows = []
+
+        def door_opens(t, x, y):
+            rows.append((x, y))
+            if len(rows) == 2:
+                emu.open_door()
+
+        with pytest.raises(GrblError, match=r"did not arrive within 4.8 s \(state Door.*safety door"):
+            track.move_to(0.1, 0.0, 6000.0, door_opens)
+        assert 0 < rows[-1][0] < 0.1
+    finally:
+        emu.stop()

@@ -32,24 +32,57 @@ def firmware_exe(tmp_path_factory):
     return out / "grbl_sim.exe"
 
 
+class Board:
+    """The firmware on a pty, with its EEPROM in ``state``; :meth:`power_cycle` restarts it."""
+
+    def __init__(self, exe, state):
+        self.exe, self.state = exe, state
+        self.bridge = None
+        self.url = self.power_on()
+
+    def power_on(self):
+        port_file = self.state / "port"
+        port_file.unlink(missing_ok=True)
+        self.bridge = subprocess.Popen(
+            [sys.executable, str(GRBL_SIM / "grbl_pty.py"), str(self.exe), "--dir", str(self.state),
+             "--port-file", str(port_file)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        deadline = time.monotonic() + 10
+        while not (port_file.exists() and port_file.read_text().strip()):
+            assert time.monotonic() < deadline, "grbl-sim did not start"
+            time.sleep(0.05)
+        self.url = f"serial://{port_file.read_text().strip()}"
+        return self.url
+
+    def firmware_pid(self):
+        out = subprocess.run(["pgrep", "-P", str(self.bridge.pid)], capture_output=True, text=True)
+        return int(out.stdout.split()[0])
+
+    def power_off(self):
+        self.bridge.send_signal(signal.SIGTERM)
+        try:
+            self.bridge.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.bridge.kill()
+            self.bridge.wait()
+
+    def power_cycle(self):
+        self.power_off()
+        return self.power_on()
+
+
 @pytest.fixture
-def board(firmware_exe, tmp_path):
-    """A fresh board (new EEPROM) on a pty; yields its serial URL."""
-    port_file = tmp_path / "port"
-    bridge = subprocess.Popen([sys.executable, str(GRBL_SIM / "grbl_pty.py"), str(firmware_exe),
-                               "--dir", str(tmp_path / "state"), "--port-file", str(port_file)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 10
-    while not (port_file.exists() and port_file.read_text().strip()):
-        assert time.monotonic() < deadline, "grbl-sim did not start"
-        time.sleep(0.05)
-    yield f"serial://{port_file.read_text().strip()}"
-    bridge.send_signal(signal.SIGTERM)
-    try:
-        bridge.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        bridge.kill()
-        bridge.wait()
+def rig(firmware_exe, tmp_path):
+    """A fresh board (new EEPROM) on a pty."""
+    (tmp_path / "state").mkdir()
+    b = Board(firmware_exe, tmp_path / "state")
+    yield b
+    b.power_off()
+
+
+@pytest.fixture
+def board(rig):
+    """A fresh board's serial URL."""
+    return rig.url
 
 
 def _configure(url, *settings):
@@ -59,6 +92,11 @@ def _configure(url, *settings):
     for line in settings:
         track.command(line)
     track.close()
+
+
+HOMING = ("$130=50", "$131=50", "$25=3000", "$24=600", "$27=1", "$22=1", "$20=1")  # soft limits on
+HOMED = TrackConfig(x=(0.0, 0.04), y=(0.0, 0.04), antenna_z=2.4, speed_mm_min=400.0,
+                    machine_origin=(-0.045, -0.045))
 
 
 def test_a_fresh_board_connects_and_moves_to_the_setpoint(board):
@@ -136,3 +174,203 @@ def test_a_work_offset_changes_nothing_setpoints_are_track_coordinates(board, re
     assert abs(rows[-1][1] - 0.03) < 1e-3 and abs(rows[-1][2] - 0.02) < 1e-3
     assert abs(track.poll()[0] - 0.03) < 1e-3
     track.close()
+
+
+def test_homing_on_starts_locked_and_is_refused_naming_h_and_x(rig):
+    _configure(rig.url, *HOMING)
+    url = rig.power_cycle()  # grbl locks itself in Alarm at power-up when $22=1
+    track = GrblTrack(url, HOMED)
+    with pytest.raises(GrblError, match=r"locked in Alarm until homed.*track.home = true.*\$H.*\$X"):
+        track.connect()
+    track.close()
+
+
+@pytest.mark.slow  # a homing cycle
+def test_homing_that_fails_is_one_line_not_a_hang(rig):
+    """grbl-sim simulates no limit switches (its pins read as closed): ``$H`` fails, as a board
+    with a stuck switch would, and the driver says so in one line within the cycle's bound."""
+    import dataclasses
+
+    _configure(rig.url, *HOMING)
+    url = rig.power_cycle()
+    track = GrblTrack(url, dataclasses.replace(HOMED, home=True))
+    started = time.monotonic()
+    with pytest.raises(GrblError, match=r"homing") as failed:
+        track.connect()
+    assert "\n" not in str(failed.value)
+    assert time.monotonic() - started < track.homing_timeout_s() + 1
+    track.close()
+
+
+@pytest.mark.slow  # a move on the real firmware
+def test_after_unlocking_machine_space_is_negative_and_the_origin_maps_the_track(rig):
+    _configure(rig.url, *HOMING)
+    url = rig.power_cycle()
+    track = GrblTrack(url, HOMED)
+    with pytest.raises(GrblError, match="locked in Alarm"):
+        track.connect()
+    assert "Caution: Unlocked" in track.command("$X")[0]  # by hand, after checking the track
+    track.close()
+    positive = TrackConfig(x=(0.0, 0.04), y=(0.0, 0.04), antenna_z=2.4, speed_mm_min=400.0)
+    track = GrblTrack(url, positive)
+    with pytest.raises(GrblError, match=r"outside grbl's travel \[-0.05, 0\] m.*negative after "
+                                        r"homing.*set track.machine_origin x to -0.05"):
+        track.connect()
+    track.close()
+    track = GrblTrack(url, HOMED)
+    track.connect()
+    rows = []
+    track.move_to(0.03, 0.02, 400.0, lambda t, x, y: rows.append((x, y)))  # soft limits allow it
+    assert rows[-1] == pytest.approx((0.03, 0.02), abs=1e-3)
+    mpos = track._status().mpos_mm
+    assert mpos[:2] == pytest.approx((-15.0, -25.0), abs=1.0)  # machine = track + origin
+    track.close()
+
+
+def test_check_mode_ends_the_move_at_once_naming_c(board):
+    track = GrblTrack(board, SMALL)
+    track.connect()
+    track.command("$C")
+    with pytest.raises(GrblError, match=r"state Check.*check mode \(\$C\).*send \$C"):
+        track.move_to(0.01, 0.01, 400.0, lambda *a: None)
+    track.close()
+
+
+def test_a_board_woken_from_sleep_is_refused_until_unlocked(board):
+    track = GrblTrack(board, SMALL)
+    track.connect()
+    track.command("$SLP")
+    track.close()
+    track = GrblTrack(board, SMALL)
+    with pytest.raises(GrblError, match=r"state Alarm: unlock with \$X"):
+        track.connect()  # the reset wakes grbl in Alarm
+    track.close()
+
+
+@pytest.mark.slow  # waits out the move's bound: about 7 s
+def test_a_feed_hold_from_outside_ends_the_move_within_its_bound(board):
+    track = GrblTrack(board, SMALL)
+    track.connect()
+    rows = []
+
+    def operator_holds(t, x, y):  # a pendant's feed hold as the move starts
+        rows.append((x, y))
+        if len(rows) == 2:
+            track.hold()
+
+    bound = track.move_timeout_s(10.0, 400.0)
+    started = time.monotonic()
+    with pytest.raises(GrblError, match=r"did not arrive within .* s \(state Hold"):
+        track.move_to(0.01, 0.0, 400.0, operator_holds)
+    assert time.monotonic() - started < bound + 2 and rows[-1][0] < 0.01
+    track.close()
+
+
+@pytest.mark.slow  # the 5 s status deadline
+def test_a_board_that_stops_answering_mid_move_is_a_clear_error(rig):
+    track = GrblTrack(rig.url, SMALL)
+    track.connect()
+    rows = []
+    pid = rig.firmware_pid()
+
+    def freeze(t, x, y):
+        rows.append((x, y))
+        if len(rows) == 3:
+            os.kill(pid, signal.SIGSTOP)  # the board hangs: the port stays open and silent
+
+    try:
+        with pytest.raises(GrblError, match=r"no status report within 5 s"):
+            track.move_to(0.03, 0.0, 400.0, freeze)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    assert len(rows) == 3
+    track.close()
+
+
+class EmulatedBoard:
+    """The emulator behind the same three verbs as :class:`Board`; its settings are its EEPROM."""
+
+    def __init__(self):
+        from rlsar.devices.grbl_emulator import GrblEmulator
+
+        self._cls = GrblEmulator
+        self.emu = GrblEmulator(time_scale=1.0, settings={"$110": "500.000", "$111": "500.000",
+                                                          "$130": "200.000", "$131": "200.000"}).start()
+        self.url = self.emu.port_url
+
+    def power_cycle(self):
+        settings, g54 = dict(self.emu.settings), tuple(self.emu.g54)
+        self.emu.stop()
+        self.emu = self._cls(time_scale=1.0, settings=settings, wco_mm=g54).start()
+        self.url = self.emu.port_url
+        return self.url
+
+    def power_off(self):
+        self.emu.stop()
+
+
+@pytest.fixture(params=["firmware", "emulator"])
+def either(request, firmware_exe, tmp_path):
+    """The real firmware and the emulator, for the tests that they must agree on."""
+    if request.param == "firmware":
+        (tmp_path / "state").mkdir()
+        b = Board(firmware_exe, tmp_path / "state")
+    else:
+        b = EmulatedBoard()
+    yield b
+    b.power_off()
+
+
+def _outcome(url, config=SMALL, then=None):
+    """What the driver makes of the board: 'arrived at (x, y)' or the error's text."""
+    track = GrblTrack(url, config)
+    try:
+        track.connect()
+        if then is not None:
+            then(track)
+        rows = []
+        track.move_to(0.01, 0.005, 400.0, lambda t, x, y: rows.append((x, y)))
+        return f"arrived at ({rows[-1][0]:.3f}, {rows[-1][1]:.3f})"
+    except GrblError as exc:
+        return str(exc)
+    finally:
+        track.close()
+
+
+def _by_hand(url, *lines):
+    """Lines an integrator types at a terminal after a reset; the driver's checks are bypassed."""
+    track = GrblTrack(url, SMALL)
+    track.reset()
+    for line in lines:
+        track.command(line)
+    track.close()
+
+
+@pytest.mark.slow  # five short scenarios on each board
+def test_the_emulator_agrees_with_the_firmware(either):
+    def asleep_then_reconnect(track):
+        track.command("$SLP")
+        track.connect()
+
+    seen = {}
+    _by_hand(either.url, "$10=0", "G10 L2 P1 X7 Y3")  # work positions, a G54 offset
+    seen["offset"] = _outcome(either.power_cycle())
+    _by_hand(either.url, "$10=1", "$13=1")
+    seen["inches"] = _outcome(either.url)
+    _by_hand(either.url, "$13=0")
+    seen["check"] = _outcome(either.url, then=lambda t: t.command("$C"))
+    seen["sleep"] = _outcome(either.url, then=asleep_then_reconnect)
+    _by_hand(either.url, "$X", "$22=1")
+    seen["homing"] = _outcome(either.power_cycle(),
+                              TrackConfig(SMALL.x, SMALL.y, 2.4, 400.0, machine_origin=(-0.1, -0.1)))
+    assert seen == {
+        "offset": "arrived at (0.010, 0.005)",
+        "inches": "grbl reports positions in inches ($13=1); rlsar works in mm: send $13=0",
+        "check": "grbl: the move to (0.010, 0.005) m stopped in state Check: grbl is in check mode "
+                 "($C): it parses G-code but does not move; send $C to leave it",
+        "sleep": "grbl: cannot scan from state Alarm: unlock with $X after checking the track "
+                 "(or home with $H)",
+        "homing": "grbl is locked in Alarm until homed (homing is on, $22=1): set track.home = true "
+                  "to run $H at connect, or home ($H) or unlock ($X) the board yourself after "
+                  "checking the track",
+    }

@@ -27,12 +27,22 @@ class TrackConfig:
     y: Span = _span(0.0, 2.0)  # [m] antenna y bounds
     antenna_z: float = 2.4  # [m] height of the antenna plane
     speed_mm_min: float = 1000.0  # [mm/min] scan speed (thesis footnote 2)
+    machine_origin: Span = _span(0.0, 0.0)  # [m] grbl machine position (MPos) of track point (0, 0)
+    home: bool = False  # run grbl's homing cycle ($H) at connect
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
         _increasing("track.x", self.x)
         _increasing("track.y", self.y)
         _positive("track.speed_mm_min", self.speed_mm_min)
+
+    def to_machine(self, x: float, y: float) -> tuple[float, float]:
+        """Track (x, y) [m] as a grbl machine position [m] (docs/hardware.md, frames)."""
+        return (x + self.machine_origin[0], y + self.machine_origin[1])
+
+    def from_machine(self, mx: float, my: float) -> tuple[float, float]:
+        """A grbl machine position [m] in track coordinates [m]."""
+        return (mx - self.machine_origin[0], my - self.machine_origin[1])
 
     def contains(self, x: float, y: float) -> bool:
         """Whether (x, y) [m] lies within the track bounds."""

@@ -13,108 +13,33 @@ import math
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from urllib.parse import parse_qs, urlparse
 
 from rlsar.config import TrackConfig
+from rlsar.devices.grbl_protocol import (
+    GRBL_ALARMS,
+    GRBL_ERRORS,
+    STATE_HELP,
+    GarbledStatus,
+    GrblError,
+    Status,
+    open_serial,
+    parse_status,
+)
 from rlsar.errors import TrackError
+
+__all__ = ["GRBL_ALARMS", "GRBL_ERRORS", "GarbledStatus", "GrblError", "GrblTrack", "Status",
+           "open_serial", "parse_status"]
 
 POLL_HZ = 10.0  # [Hz] status polling while moving (grbl wiki: 5 Hz recommended, 10 Hz works)
 ARRIVAL_TOLERANCE_M = 0.0005  # [m] Idle within this of the setpoint counts as arrived
 GREETING_TIMEOUT_S = 5.0
 LINE_TIMEOUT_S = 5.0
 STATUS_RETRY_S = 0.5  # [s] a status report not answered within this is asked for again
-
-GRBL_ERRORS = {
-    1: "G-code words consist of a letter and a value; letter was not found",
-    2: "numeric value format is not valid or missing an expected value",
-    3: "grbl '$' system command was not recognized or supported",
-    9: "G-code locked out during alarm or jog state",
-    15: "jog target exceeds machine travel",
-    20: "unsupported or invalid g-code command found in block",
-    22: "feed rate has not yet been set or is undefined",
-    33: "motion command has an invalid target",
-}
-GRBL_ALARMS = {
-    1: "hard limit triggered; machine position is likely lost, re-homing is recommended",
-    2: "soft limit: the motion target exceeds machine travel",
-    3: "reset while in motion; position is likely lost, re-homing is recommended",
-    4: "probe fail: the probe is not in the expected initial state",
-    5: "probe fail: the probe did not contact the workpiece",
-    6: "homing fail: reset during the active homing cycle",
-    7: "homing fail: safety door was opened during the active homing cycle",
-    8: "homing fail: cycle failed to clear the limit switch when pulling off",
-    9: "homing fail: could not find the limit switch within search distance",
-}
-
-
-class GrblError(TrackError):
-    """grbl reported an error or an alarm, or stopped answering."""
-
-
-class GarbledStatus(GrblError):
-    """A status report a noisy line garbled: skipped, and the status asked again."""
-
-
-@dataclass(frozen=True)
-class Status:
-    """One parsed status report: state and machine position [mm]."""
-
-    state: str
-    mpos_mm: tuple[float, float, float]
-
-
-_STATUS = re.compile(r"^<([^|>]+)\|(.*)>$")
-
-
-def parse_status(line: str, wco_mm: tuple[float, float, float] | None) -> tuple[Status, tuple]:
-    """Parse ``<State|MPos:x,y,z|...>`` (or ``WPos`` with the last ``WCO``); fields in any order.
-
-    Returns the status (positions as machine positions) and the work offset in force.
-    """
-    m = _STATUS.match(line.strip())
-    if not m:
-        raise GarbledStatus(f"grbl: not a status report: {line!r}")
-    fields = dict(f.split(":", 1) for f in m.group(2).split("|") if ":" in f)
-    try:
-        if "WCO" in fields:
-            wco_mm = _xyz(fields["WCO"])
-        if "MPos" in fields:
-            pos = _xyz(fields["MPos"])
-        elif "WPos" in fields:
-            offset = wco_mm or (0.0, 0.0, 0.0)
-            pos = tuple(w + o for w, o in zip(_xyz(fields["WPos"]), offset, strict=True))  # WPos+WCO
-        else:
-            raise GarbledStatus(f"grbl: status report without a position: {line!r}")
-    except ValueError:
-        raise GarbledStatus(f"grbl: garbled status report: {line!r}") from None
-    return Status(m.group(1).split(":")[0], pos), wco_mm  # type: ignore[arg-type]
-
-
-def _xyz(text: str) -> tuple[float, float, float]:
-    """Three comma-separated numbers; anything else (a garbled byte) is a ValueError."""
-    values = [float(v) for v in text.split(",")]
-    if len(values) < 3 or not all(math.isfinite(v) for v in values):
-        raise ValueError(text)
-    return (values[0], values[1], values[2])
-
-
-def open_serial(url: str, timeout_s: float = 0.05):
-    """Open ``serial:///dev/ttyACM0?baud=115200`` or any pyserial URL (``loop://``, ``socket://``)."""
-    try:
-        import serial
-    except ImportError as exc:  # pragma: no cover - pyserial is a dependency
-        raise TrackError(f"pyserial is missing ({exc})") from None
-    parsed = urlparse(url)
-    baud = int(parse_qs(parsed.query).get("baud", ["115200"])[0])
-    try:
-        if parsed.scheme == "serial":
-            return serial.Serial(parsed.path, baudrate=baud, timeout=timeout_s)
-        return serial.serial_for_url(url.split("?")[0] if parsed.scheme == "loop" else url,
-                                     baudrate=baud, timeout=timeout_s)
-    except (serial.SerialException, ValueError) as exc:
-        raise TrackError(f"cannot open track port {url}: {exc}") from None
-
+MOVE_MARGIN = 1.5  # a move may take this many times its planned duration before it is a fault
+MOVE_SLACK_S = 3.0  # [s] plus this, for the status round trips and a slow start
+HOMING_SEARCH_SCALE = 1.5  # grbl searches up to 1.5 × $130/$131 for a switch (HOMING_AXIS_SEARCH_SCALAR)
+HOMING_LOCATE_SCALE = 5.0  # and up to 5 × $27 pull-off at the locate feed (HOMING_AXIS_LOCATE_SCALAR)
+DEFAULT_ACCEL_MM_S2 = 10.0  # grbl's default $120/$121, used where the board does not report one
 
 class GrblTrack:
     """A 2D track driven by grbl 1.1 over a serial port.
@@ -134,6 +59,8 @@ class GrblTrack:
         self.clock = clock
         self.port = open_serial(url)
         self.settings: dict[str, str] = {}
+        self.version = ""  # from the greeting, e.g. "1.1h"
+        self.build_options = ""  # the option letters of $I
         self._wco: tuple[float, float, float] | None = None
         self._buffer = b""
         self.position_m: tuple[float, float] = (0.0, 0.0)
@@ -188,7 +115,27 @@ class GrblTrack:
 
     # -------------------------------------------------------------- session
     def connect(self) -> None:
-        """Reset, wait for the ``Grbl 1.1`` greeting, read ``$$``, set mm and absolute mode."""
+        """Reset, read ``$$`` and ``$I``, check them against the track, home if asked, set mm/absolute.
+
+        Raises:
+            GrblError: one line naming the setting or state to change, when the
+                board cannot scan as configured (nothing has moved).
+        """
+        self.reset()
+        for line in self.command("$$"):
+            if line.startswith("$") and "=" in line:
+                key, value = line.split("=", 1)
+                self.settings[key] = value.split()[0]
+        self.build_options = self._build_options()
+        self._check_units_and_rates()
+        self._check_travel()
+        self._check_state_and_home()
+        self.command("G21 G90")
+        self._wco = self._work_offset()
+        self.position_m = self.poll()
+
+    def reset(self) -> None:
+        """Soft-reset the board (Ctrl-X) and wait for its ``Grbl 1.1`` greeting."""
         self._write(b"\x18")
         end = time.monotonic() + GREETING_TIMEOUT_S
         while True:
@@ -196,18 +143,110 @@ class GrblTrack:
             if line is None:
                 raise GrblError(f"grbl: no 'Grbl 1.1' greeting on {self.url}")
             if line.startswith("Grbl 1.1"):
-                break
+                self.version = line.split()[1]
+                return
             if line.startswith("ALARM:"):  # an alarm from before the reset: say what it was
                 self._check(line)
-        for line in self.command("$$"):
-            if line.startswith("$") and "=" in line:
-                key, value = line.split("=", 1)
-                self.settings[key] = value.split()[0]
-        self._check_travel()
-        self._check_units_and_rates()
-        self.command("G21 G90")
-        self._wco = self._work_offset()
-        self.position_m = self.poll()
+
+    def _build_options(self) -> str:
+        """The compile-time option letters of ``$I`` (``[OPT:VZ,15,128]`` → ``"VZ"``)."""
+        for line in self.command("$I"):
+            m = re.match(r"\[OPT:([A-Z+*]*)", line)
+            if m:
+                return m.group(1)
+        return ""
+
+    def _setting(self, key: str, default: float) -> float:
+        try:
+            return float(self.settings[key])
+        except (KeyError, ValueError):
+            return default
+
+    @property
+    def homing_enabled(self) -> bool:
+        """``$22=1``: grbl has a homing cycle, starts locked in Alarm and soft limits may be on."""
+        return self.settings.get("$22", "0") == "1"
+
+    def machine_space_m(self, axis: int) -> tuple[float, float]:
+        """The machine positions [m] grbl can reach on one axis (0: X, 1: Y).
+
+        After homing, grbl sets the switch position to 0 and the travel is
+        negative, −``$130``…0, unless the firmware was built with
+        HOMING_FORCE_SET_ORIGIN (``Z`` in ``$I``'s options). Without homing,
+        0 is wherever the carriage stood at power-up and the travel is taken
+        as 0…``$130``.
+        """
+        travel = self._setting(("$130", "$131")[axis], math.inf) / 1000.0
+        if self.homing_enabled and "Z" not in self.build_options:
+            return (-travel, 0.0)
+        return (0.0, travel)
+
+    def _check_travel(self) -> None:
+        """Refuse track bounds that, through ``track.machine_origin``, leave grbl's machine space."""
+        for i, (key, axis, (lo, hi)) in enumerate((("$130", "x", self.track.x),
+                                                   ("$131", "y", self.track.y))):
+            if key not in self.settings:
+                continue
+            m_lo, m_hi = self.machine_space_m(i)
+            origin = self.track.machine_origin[i]
+            if lo + origin < m_lo - 1e-9 or hi + origin > m_hi + 1e-9:
+                hint = (f"set track.machine_origin {axis} to {m_lo - lo:g}" if hi - lo <= m_hi - m_lo
+                        else f"raise {key}")
+                homed = ", negative after homing ($22=1)" if m_lo < 0 else ""
+                raise GrblError(
+                    f"track.{axis} [{lo:g}, {hi:g}] m with track.machine_origin {axis} = {origin:g} m "
+                    f"is machine {axis} [{lo + origin:g}, {hi + origin:g}] m, outside grbl's travel "
+                    f"[{m_lo:g}, {m_hi:g}] m ({key}={self.settings[key]} mm{homed}): {hint}")
+
+    def _check_units_and_rates(self) -> None:
+        """Refuse reports in inches ($13=1) and a max rate ($110, $111) below the scan speed."""
+        if self.settings.get("$13", "0").strip() == "1":
+            raise GrblError("grbl reports positions in inches ($13=1); rlsar works in mm: send $13=0")
+        speed = self.track.speed_mm_min
+        for key, axis in (("$110", "X"), ("$111", "Y")):
+            if key in self.settings and float(self.settings[key]) < speed:
+                raise GrblError(
+                    f"grbl's {axis} max rate {key}={self.settings[key]} mm/min is below "
+                    f"track.speed_mm_min = {speed:g}: grbl would fly slower than the scan assumes; "
+                    f"raise {key} or lower the speed")
+
+    def _check_state_and_home(self) -> None:
+        """Home when ``track.home`` asks; refuse Alarm, Door, Check and Sleep with what to do."""
+        if self.track.home and not self.homing_enabled:
+            raise GrblError("track.home = true but homing is disabled on the board ($22=0): "
+                            "enable it with $22=1 (limit switches fitted) or set track.home = false")
+        state = self._status().state
+        if self.track.home:
+            self.home()
+            state = self._status().state
+        elif state.startswith("Alarm") and self.homing_enabled:
+            raise GrblError("grbl is locked in Alarm until homed (homing is on, $22=1): set "
+                            "track.home = true to run $H at connect, or home ($H) or unlock ($X) "
+                            "the board yourself after checking the track")
+        if state != "Idle":
+            help_ = STATE_HELP.get(state.split(":")[0], "reset the board")
+            raise GrblError(f"grbl: cannot scan from state {state}: {help_}")
+
+    def homing_timeout_s(self) -> float:
+        """The longest a homing cycle ($H) may take [s]: search and locate on both axes, doubled."""
+        seek = self._setting("$25", 500.0) / 60.0  # [mm/s]
+        locate = self._setting("$24", 25.0) / 60.0
+        pull_off = self._setting("$27", 1.0)
+        travel = max(self._setting("$130", 200.0), self._setting("$131", 200.0))
+        one = HOMING_SEARCH_SCALE * travel / seek + 2 * HOMING_LOCATE_SCALE * pull_off / locate
+        return MOVE_MARGIN * 2 * one + MOVE_SLACK_S
+
+    def home(self) -> None:
+        """Run grbl's homing cycle (``$H``) and wait for it; a cycle that overruns is reset."""
+        timeout = self.homing_timeout_s()
+        try:
+            self.command("$H", timeout_s=timeout)
+        except GrblError as exc:
+            if "no answer" in str(exc):
+                self._write(b"\x18")  # a reset is the only way to stop a homing cycle
+                raise GrblError(f"grbl: homing ($H) did not finish within {timeout:.0f} s; the cycle "
+                                f"was reset (check the limit switches and $23/$24/$25/$27)") from None
+            raise
 
     def _work_offset(self) -> tuple[float, float, float]:
         """The work offset in force after a reset, WCO = G54 + G92 [mm], from ``$#``.
@@ -224,32 +263,12 @@ class GrblTrack:
         g54, g92 = offsets.get("G54", (0.0,) * 3), offsets.get("G92", (0.0,) * 3)
         return (g54[0] + g92[0], g54[1] + g92[1], g54[2] + g92[2])
 
-    def _check_travel(self) -> None:
-        """Refuse track bounds beyond grbl's own maximum travel ($130 for X, $131 for Y)."""
-        for key, axis, (lo, hi) in (("$130", "x", self.track.x), ("$131", "y", self.track.y)):
-            if key not in self.settings:
-                continue
-            travel_m = float(self.settings[key]) / 1000.0
-            if lo < -1e-9 or hi > travel_m + 1e-9:
-                raise GrblError(f"track.{axis} [{lo}, {hi}] m exceeds grbl's travel "
-                                f"{key}={self.settings[key]} mm (0 to {travel_m:g} m)")
-
-    def _check_units_and_rates(self) -> None:
-        """Refuse reports in inches ($13=1) and a max rate ($110, $111) below the scan speed."""
-        if self.settings.get("$13", "0").strip() == "1":
-            raise GrblError("grbl reports positions in inches ($13=1); rlsar works in mm: send $13=0")
-        speed = self.track.speed_mm_min
-        for key, axis in (("$110", "X"), ("$111", "Y")):
-            if key in self.settings and float(self.settings[key]) < speed:
-                raise GrblError(
-                    f"grbl's {axis} max rate {key}={self.settings[key]} mm/min is below "
-                    f"track.speed_mm_min = {speed:g}: grbl would fly slower than the scan assumes; "
-                    f"raise {key} or lower the speed")
-
     def poll(self) -> tuple[float, float]:
-        """Ask for one status report and return the antenna (x, y) [m]."""
-        status = self._status()
-        return (status.mpos_mm[0] / 1000.0, status.mpos_mm[1] / 1000.0)
+        """Ask for one status report and return the antenna (x, y) in track coordinates [m]."""
+        return self._track_position(self._status())
+
+    def _track_position(self, status: Status) -> tuple[float, float]:
+        return self.track.from_machine(status.mpos_mm[0] / 1000.0, status.mpos_mm[1] / 1000.0)
 
     def _status(self) -> Status:
         """One status report; a lost or garbled one is asked for again until ``LINE_TIMEOUT_S``."""
@@ -275,9 +294,14 @@ class GrblTrack:
                     self.garbled_reports += 1
                     self._write(b"?")
                     continue
-                if status.state.startswith("Alarm"):
-                    raise GrblError("grbl: in alarm state (unlock with $X after checking the track)")
                 return status
+
+    def move_timeout_s(self, length_mm: float, speed_mm_min: float) -> float:
+        """The longest a straight move may take [s]: its planned time (cruise plus ramps), with margin."""
+        accel = min(self._setting("$120", DEFAULT_ACCEL_MM_S2), self._setting("$121", DEFAULT_ACCEL_MM_S2))
+        speed = speed_mm_min / 60.0  # [mm/s]
+        planned = length_mm / speed + 2 * speed / max(accel, 1e-6)
+        return MOVE_MARGIN * planned + MOVE_SLACK_S
 
     def hold(self) -> None:
         """Feed hold: stop the motion now (``!``); errors while stopping are ignored."""
@@ -291,26 +315,42 @@ class GrblTrack:
                 on_feedback: Callable[[float, float, float], None]) -> None:
         """Move in a straight line to (x, y) [m], reporting (t, x, y) rows until Idle there.
 
+        The wait is bounded by :meth:`move_timeout_s`; Hold and Door are waited
+        out within it (an operator may resume with ``~``), Check, Sleep and
+        Alarm end the move at once.
+
         Raises:
             TrackError: the setpoint is out of bounds (nothing is sent).
-            GrblError: grbl reported an error or alarm, or stopped answering
-                (a feed hold has been sent).
+            GrblError: grbl reported an error or alarm, stopped answering, or the
+                move did not arrive in time (a feed hold has been sent).
         """
         self.track.require(x, y)
         try:
-            # G53: the setpoint in machine coordinates, the frame of MPos and of the track, so a
-            # work offset (G54, G92) on the board changes nothing (docs/formats.md, frames)
-            self.command(f"G53 G1 X{x * 1000:.3f} Y{y * 1000:.3f} F{speed_mm_min:.1f}")
+            length_mm = 1000.0 * math.hypot(x - self.position_m[0], y - self.position_m[1])
+            deadline = time.monotonic() + self.move_timeout_s(length_mm, speed_mm_min)
+            mx, my = self.track.to_machine(x, y)
+            # G53: the setpoint in machine coordinates, the frame of MPos, so a work offset (G54,
+            # G92) on the board changes nothing; track.machine_origin maps it (docs/hardware.md)
+            self.command(f"G53 G1 X{mx * 1000:.3f} Y{my * 1000:.3f} F{speed_mm_min:.1f}")
             period = 1.0 / self.poll_hz
             while True:
                 t = self.clock()
                 status = self._status()
-                px, py = status.mpos_mm[0] / 1000.0, status.mpos_mm[1] / 1000.0
+                px, py = self._track_position(status)
                 self.position_m = (px, py)
                 on_feedback(t, px, py)
-                if status.state == "Idle" and abs(px - x) <= ARRIVAL_TOLERANCE_M and \
+                state = status.state.split(":")[0]
+                if state == "Idle" and abs(px - x) <= ARRIVAL_TOLERANCE_M and \
                         abs(py - y) <= ARRIVAL_TOLERANCE_M:
                     return
+                if state in ("Alarm", "Check", "Sleep"):
+                    raise GrblError(f"grbl: the move to ({x:.3f}, {y:.3f}) m stopped in state "
+                                    f"{status.state}: {STATE_HELP[state]}")
+                if time.monotonic() > deadline:
+                    raise GrblError(
+                        f"grbl: the move to ({x:.3f}, {y:.3f}) m did not arrive within "
+                        f"{self.move_timeout_s(length_mm, speed_mm_min):.1f} s (state {status.state} "
+                        f"at ({px:.3f}, {py:.3f}) m; {STATE_HELP.get(state, 'check the track')})")
                 time.sleep(max(0.0, period - (self.clock() - t)))
         except TrackError:
             self.hold()
