@@ -40,13 +40,14 @@ def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,
                    record: Path | None):
     import numpy as np
 
-    from rlsar.devices.readers import open_reader
+    from rlsar.devices.reader_urls import open_reader
     from rlsar.devices.scanner import HardwareScanner
 
     reader = open_reader(reader_url, scene=scene, settings=settings,
                          rng=np.random.default_rng(seed))
     track, emulator = _open_track(track_url, settings)
-    return HardwareScanner(track, reader, record=record), track, emulator
+    scanner = HardwareScanner(track, reader, record=record, silence_s=settings.reader.silence_s)
+    return scanner, track, emulator
 
 
 @cli.command()

@@ -14,6 +14,7 @@ from rlsar.config.sections import (
     ConvergenceConfig,
     GridConfig,
     RadioConfig,
+    ReaderConfig,
     RegionConfig,
     SarConfig,
     Settings,
@@ -24,6 +25,6 @@ from rlsar.config.sections import (
 
 __all__ = [
     "BOUND_TOLERANCE_M", "DEFAULT_MAX_STEPS", "PACKAGED_CONFIGS", "SPEED_OF_LIGHT", "CameraConfig",
-    "ConvergenceConfig", "GridConfig", "RadioConfig", "RegionConfig", "SarConfig", "Settings",
+    "ConvergenceConfig", "GridConfig", "RadioConfig", "ReaderConfig", "RegionConfig", "SarConfig", "Settings",
     "SimConfig", "Span", "TrackConfig", "load_settings", "settings_from_dict", "settings_to_dict",
 ]

@@ -102,6 +102,10 @@ def _coerce(name: str, hint: Any, value: Any) -> Any:
         if not isinstance(value, str):
             raise ConfigError(f"{name}: expected a string, got {value!r}")
         return value
+    if hint == tuple[float, ...]:
+        if not isinstance(value, list):
+            raise ConfigError(f"{name}: expected a list of numbers, got {value!r}")
+        return tuple(_number(name, v) for v in value)
     if hint == Span:
         if not isinstance(value, list) or len(value) != 2:
             raise ConfigError(f"{name}: expected [low, high], got {value!r}")

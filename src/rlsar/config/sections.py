@@ -121,6 +121,25 @@ class RadioConfig:
 
 
 @dataclass(frozen=True)
+class ReaderConfig:
+    """The RFID reader on the carriage (thesis §4.1; docs/hardware.md)."""
+
+    channels_khz: tuple[float, ...] = ()  # [kHz] fixed channels; empty: the reader's own hop table
+    phase_sign: int = 1  # +1 when the reader's phase grows with distance, −1 when it falls
+    silence_s: float = 10.0  # [s] no read this long where tags were read before is a reader fault
+
+    def check(self) -> None:
+        """Raise ConfigError, naming the key, if a value is out of range."""
+        if self.phase_sign not in (1, -1):
+            raise ConfigError(f"reader.phase_sign: must be 1 or -1, got {self.phase_sign}")
+        _positive("reader.silence_s", self.silence_s)
+        for khz in self.channels_khz:
+            if not 840_000 <= khz <= 960_000:
+                raise ConfigError(f"reader.channels_khz: {khz:g} kHz is outside UHF RFID's "
+                                  f"840–960 MHz")
+
+
+@dataclass(frozen=True)
 class SarConfig:
     """Preprocessing and hologram options (thesis §3.2.2–§3.2.4)."""
 
@@ -274,6 +293,7 @@ class Settings:
     region: RegionConfig = field(default_factory=RegionConfig)
     grid: GridConfig = field(default_factory=GridConfig)
     radio: RadioConfig = field(default_factory=RadioConfig)
+    reader: ReaderConfig = field(default_factory=ReaderConfig)
     sar: SarConfig = field(default_factory=SarConfig)
     convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
     sim: SimConfig = field(default_factory=SimConfig)

@@ -4,7 +4,9 @@ Every feedback row and every read is appended to ``feedback.csv`` and
 ``measurements.csv`` in the record folder as it arrives (a crash loses
 nothing). A fault (grbl alarm or error, lost serial link, reader failure)
 sends a feed hold, stops the reader and raises :class:`ScanAborted`, which
-carries the partial log.
+carries the partial log. A reader fails in the background either by saying so
+(its fault callback) or by going silent where it read tags before
+(``[reader] silence_s``); both end the scan the same way.
 """
 
 from __future__ import annotations
@@ -15,8 +17,10 @@ from pathlib import Path
 
 from rlsar.devices.grbl import GrblTrack
 from rlsar.devices.readers import PositionFedReader, Reader
-from rlsar.errors import RlsarError, TrackError
+from rlsar.errors import ReaderError, RlsarError, TrackError
 from rlsar.records import LogAppender, Move, Reads, ScanLog
+
+SPOT_M = 0.1  # [m] the antenna positions where reads came are remembered on a grid this fine
 
 
 class ScanAborted(TrackError):
@@ -34,15 +38,27 @@ class HardwareScanner:
         track: a connected :class:`GrblTrack`.
         reader: any :class:`~rlsar.devices.readers.Reader`.
         record: folder that receives ``feedback.csv`` and ``measurements.csv`` as they grow.
+        silence_s: no read for this long, while reading where reads came before, is a
+            reader fault (``[reader] silence_s``); ``None`` turns the check off.
     """
 
-    def __init__(self, track: GrblTrack, reader: Reader, *, record: str | Path | None = None) -> None:
+    def __init__(self, track: GrblTrack, reader: Reader, *, record: str | Path | None = None,
+                 silence_s: float | None = 10.0) -> None:
         self.track = track
         self.reader = reader
         self.record = Path(record) if record is not None else None
+        self.silence_s = silence_s
         self._lock = threading.Lock()
         self._fb_rows: list[tuple[float, float, float]] = []
         self._read_parts: list[Reads] = []
+        self._spots: set[tuple[int, int]] = set()  # where reads came, over every scan so far
+
+    def _spot(self, x: float, y: float) -> tuple[int, int]:
+        return (round(x / SPOT_M), round(y / SPOT_M))
+
+    def _read_here_before(self, x: float, y: float) -> bool:
+        i, j = self._spot(x, y)
+        return any((i + di, j + dj) in self._spots for di in (-1, 0, 1) for dj in (-1, 0, 1))
 
     @property
     def position(self) -> tuple[float, float]:
@@ -65,6 +81,8 @@ class HardwareScanner:
         reading = threading.Event()
         out = LogAppender(self.record) if self.record is not None else None
         observe = self.reader.observe if isinstance(self.reader, PositionFedReader) else None
+        faults: list[str] = []
+        quiet_since = [self.track.clock()]  # the last read, or the start of reading
 
         def on_reads(reads: Reads) -> None:
             if not reading.is_set() or not len(reads):
@@ -73,6 +91,22 @@ class HardwareScanner:
                 read_parts.append(reads)
                 if out is not None:
                     out.reads(reads)
+                quiet_since[0] = self.track.clock()
+                self._spots.add(self._spot(*self.track.position_m))
+
+        def on_fault(message: str) -> None:
+            with self._lock:
+                faults.append(message)
+
+        def check_reader(t: float, x: float, y: float) -> None:
+            if faults:
+                raise ReaderError(faults[0])
+            if (reading.is_set() and self.silence_s is not None
+                    and t - quiet_since[0] > self.silence_s and self._read_here_before(x, y)):
+                raise ReaderError(
+                    f"the reader went silent: no read for {t - quiet_since[0]:.1f} s while the "
+                    f"antenna passed ({x:.2f}, {y:.2f}) m, where it read tags before "
+                    f"([reader] silence_s = {self.silence_s:g}); check the reader and its antenna")
 
         def on_feedback(t: float, x: float, y: float) -> None:
             with self._lock:
@@ -81,21 +115,24 @@ class HardwareScanner:
                     out.feedback([(t, x, y)])
             if observe is not None:  # asked once per scan, not per feedback row
                 observe(t, x, y)
+            check_reader(t, x, y)
 
         def log() -> ScanLog:
             with self._lock:
                 return ScanLog.from_parts(fb_rows, read_parts)
 
-        self.reader.start(on_reads)
         try:
+            self.reader.start(on_reads, on_fault)
             on_feedback(self.track.clock(), *self.track.poll())
             for m in trajectory:
-                if m.read:
+                if m.read and not reading.is_set():
+                    quiet_since[0] = self.track.clock()
                     reading.set()
-                else:
+                elif not m.read:
                     reading.clear()
                 self.track.move_to(m.x, m.y, m.speed_mm_min, on_feedback)
             reading.clear()
+            check_reader(self.track.clock(), *self.track.position_m)
         except RlsarError as exc:
             self.track.hold()
             raise ScanAborted(f"scan stopped: {exc}", log()) from None
