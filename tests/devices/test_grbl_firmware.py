@@ -374,3 +374,20 @@ def test_the_emulator_agrees_with_the_firmware(either):
                   "to run $H at connect, or home ($H) or unlock ($X) the board yourself after "
                   "checking the track",
     }
+
+
+def test_doctor_on_the_firmware_passes_a_good_board_and_names_inches(board, tmp_path, capsys):
+    from rlsar.cli import main
+
+    (tmp_path / "small.toml").write_text(
+        "[track]\nx = [0.0, 0.05]\ny = [0.0, 0.05]\nspeed_mm_min = 400.0\n"
+        "[region]\nx = [0.0, 0.05]\ny = [0.0, 0.05]\n")
+    args = ["doctor", "--track", board, "--reader", "sim", "--config", str(tmp_path / "small.toml")]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "grbl 1.1h" in out and "state Idle" in out and "rig ready" in out
+    _by_hand(board, "$13=1")
+    assert main(args) == 2
+    captured = capsys.readouterr()
+    assert "PROBLEM  grbl reports positions in inches ($13=1)" in captured.out
+    assert captured.err.strip() == "rlsar: error: rig not ready: 1 problem(s)"

@@ -13,7 +13,7 @@ import sys
 
 import click
 
-from rlsar.cli import hardware, inventory, offline, simulation  # noqa: F401 - they register commands
+from rlsar.cli import doctor, hardware, inventory, offline, simulation  # noqa: F401 - they register commands
 from rlsar.cli.common import EXIT_BAD_INPUT, cli, one_line
 from rlsar.errors import RlsarError
 

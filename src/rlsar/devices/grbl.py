@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from rlsar.config import TrackConfig
 from rlsar.devices.grbl_protocol import (
@@ -121,18 +121,31 @@ class GrblTrack:
             GrblError: one line naming the setting or state to change, when the
                 board cannot scan as configured (nothing has moved).
         """
+        self.inspect()
+        problems = self.setting_problems()
+        if problems:
+            raise GrblError(problems[0])
+        self._check_state_and_home()
+        self.command("G21 G90")
+        self._wco = self._work_offset()
+        self.position_m = self.poll()
+
+    def inspect(self) -> None:
+        """Reset and read the settings (``$$``) and build options (``$I``); nothing is checked."""
         self.reset()
         for line in self.command("$$"):
             if line.startswith("$") and "=" in line:
                 key, value = line.split("=", 1)
                 self.settings[key] = value.split()[0]
         self.build_options = self._build_options()
-        self._check_units_and_rates()
-        self._check_travel()
-        self._check_state_and_home()
-        self.command("G21 G90")
-        self._wco = self._work_offset()
-        self.position_m = self.poll()
+
+    def setting_problems(self) -> list[str]:
+        """Every way the board's settings contradict the configuration, one line each."""
+        problems = [*self._unit_and_rate_problems(), *self._travel_problems()]
+        if self.track.home and not self.homing_enabled:
+            problems.append("track.home = true but homing is disabled on the board ($22=0): enable "
+                            "it with $22=1 (limit switches fitted) or set track.home = false")
+        return problems
 
     def reset(self) -> None:
         """Soft-reset the board (Ctrl-X) and wait for its ``Grbl 1.1`` greeting."""
@@ -181,8 +194,8 @@ class GrblTrack:
             return (-travel, 0.0)
         return (0.0, travel)
 
-    def _check_travel(self) -> None:
-        """Refuse track bounds that, through ``track.machine_origin``, leave grbl's machine space."""
+    def _travel_problems(self) -> Iterator[str]:
+        """Track bounds that, through ``track.machine_origin``, leave grbl's machine space."""
         for i, (key, axis, (lo, hi)) in enumerate((("$130", "x", self.track.x),
                                                    ("$131", "y", self.track.y))):
             if key not in self.settings:
@@ -193,28 +206,25 @@ class GrblTrack:
                 hint = (f"set track.machine_origin {axis} to {m_lo - lo:g}" if hi - lo <= m_hi - m_lo
                         else f"raise {key}")
                 homed = ", negative after homing ($22=1)" if m_lo < 0 else ""
-                raise GrblError(
+                yield (
                     f"track.{axis} [{lo:g}, {hi:g}] m with track.machine_origin {axis} = {origin:g} m "
                     f"is machine {axis} [{lo + origin:g}, {hi + origin:g}] m, outside grbl's travel "
                     f"[{m_lo:g}, {m_hi:g}] m ({key}={self.settings[key]} mm{homed}): {hint}")
 
-    def _check_units_and_rates(self) -> None:
-        """Refuse reports in inches ($13=1) and a max rate ($110, $111) below the scan speed."""
+    def _unit_and_rate_problems(self) -> Iterator[str]:
+        """Reports in inches ($13=1) and a max rate ($110, $111) below the scan speed."""
         if self.settings.get("$13", "0").strip() == "1":
-            raise GrblError("grbl reports positions in inches ($13=1); rlsar works in mm: send $13=0")
+            yield "grbl reports positions in inches ($13=1); rlsar works in mm: send $13=0"
         speed = self.track.speed_mm_min
         for key, axis in (("$110", "X"), ("$111", "Y")):
             if key in self.settings and float(self.settings[key]) < speed:
-                raise GrblError(
+                yield (
                     f"grbl's {axis} max rate {key}={self.settings[key]} mm/min is below "
                     f"track.speed_mm_min = {speed:g}: grbl would fly slower than the scan assumes; "
                     f"raise {key} or lower the speed")
 
     def _check_state_and_home(self) -> None:
         """Home when ``track.home`` asks; refuse Alarm, Door, Check and Sleep with what to do."""
-        if self.track.home and not self.homing_enabled:
-            raise GrblError("track.home = true but homing is disabled on the board ($22=0): "
-                            "enable it with $22=1 (limit switches fitted) or set track.home = false")
         state = self._status().state
         if self.track.home:
             self.home()
