@@ -1,4 +1,3 @@
-import sqlite3
 
 import numpy as np
 import pytest
@@ -7,10 +6,8 @@ from rlsar.cli import main
 from rlsar.config import Settings
 from rlsar.errors import InputDataError
 from rlsar.experiments.episode import run_episode
-from rlsar.inventory import _SCHEMA_V1, Inventory
 from rlsar.mapview import draw_map
 from rlsar.records import FurnitureBox, Scene, SceneTag, write_scene
-from rlsar.sar.localizer import TagEstimate
 from rlsar.sim.scene import settings_for_scene, store_scene
 from rlsar.twin import Twin, read_ply
 
@@ -48,49 +45,6 @@ def test_top_down_map_is_written(tmp_path):
     flown = np.array([p for e in ep.result.events for p in e.path])
     png = draw_map(tmp_path / "m.png", ep.settings, ep.result.estimates, flown, store_scene())
     assert png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 20_000
-
-
-def _estimate(epc, x, converged=True):
-    return TagEstimate(epc, (x, 1.0, 0.5), (0.2, 0.2, 0.4), 0.05, converged, 100, 100)
-
-
-def test_inventory_round_trip_and_moved_flag(tmp_path):
-    inv = Inventory(tmp_path / "inv.sqlite")
-    run = inv.start_run("simulate", planner="random")
-    inv.record(run, 0, [_estimate("A", 1.0), _estimate("B", 2.0, converged=False)])
-    inv.record(run, 1, [_estimate("A", 1.0), _estimate("B", 2.0)])
-    assert inv.finish_run(run, [_estimate("A", 1.0), _estimate("B", 2.0)]) == []
-    run2 = inv.start_run("simulate")
-    moved = inv.finish_run(run2, [_estimate("A", 1.05), _estimate("B", 2.6)])
-    assert moved == ["B"]
-    tags = {t.epc: t for t in inv.tags()}
-    assert tags["B"].moved and not tags["A"].moved and tags["B"].x == pytest.approx(2.6)
-    hist = inv.history("B")
-    assert [h["step"] for h in hist] == [0, 1] and [h["converged"] for h in hist] == [0, 1]
-    assert inv.export_csv(tmp_path / "e.csv") == 4
-    inv.close()
-    assert sqlite3.connect(tmp_path / "inv.sqlite").execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-
-
-def test_an_older_database_opens_and_a_newer_one_is_refused(tmp_path):
-    old = tmp_path / "old.sqlite"
-    db = sqlite3.connect(old)
-    db.executescript(_SCHEMA_V1)
-    db.execute("INSERT INTO meta VALUES ('schema_version', '1')")
-    db.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES ('X', 1, 1)")
-    db.commit()
-    db.close()
-    inv = Inventory(old)  # migrated to version 2: the region beside the thesis interval
-    assert inv.schema_version == 2 and [t.epc for t in inv.tags()] == ["X"]
-    columns = {r[1] for r in inv.db.execute("PRAGMA table_info(estimates)")}
-    assert {"cx", "cy", "cz", "region_cx", "region_cy", "region_cz"} <= columns
-    inv.close()
-    db = sqlite3.connect(old)
-    db.execute("UPDATE meta SET value='99'")
-    db.commit()
-    db.close()
-    with pytest.raises(InputDataError, match="newer than this rlsar"):
-        Inventory(old)
 
 
 def test_two_simulated_runs_with_one_tag_moved_flag_exactly_that_tag(tmp_path, capsys):
@@ -169,105 +123,3 @@ def test_depth_camera_cloud_is_placed_in_the_world_along_the_path():
     assert cam.points[:, 0].max() > 2.5 and cam.points[:, 0].min() < 0.5  # grown along the path
 
 
-def test_three_processes_opening_a_new_database_at_once_all_succeed(tmp_path):
-    import subprocess
-    import sys
-
-    code = "import sys; from rlsar.inventory import Inventory; print(Inventory(sys.argv[1]).schema_version)"
-    for attempt in range(4):
-        db = tmp_path / f"new{attempt}.sqlite"
-        procs = [subprocess.Popen([sys.executable, "-c", code, str(db)], stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True) for _ in range(3)]
-        outs = [p.communicate(timeout=120) for p in procs]
-        assert [p.returncode for p in procs] == [0, 0, 0], [err for _, err in outs]
-        assert [out.strip() for out, _ in outs] == ["2", "2", "2"]
-
-
-def test_a_writer_lock_held_too_long_is_one_line_and_the_session_goes_on(tmp_path, monkeypatch):
-    import rlsar.inventory as inventory_module
-    from rlsar.inventory import InventoryRecorder
-
-    monkeypatch.setattr(inventory_module, "LOCK_WAIT_S", 0.3)
-    db = tmp_path / "busy.sqlite"
-    inv = Inventory(db)
-    run = inv.start_run("simulate")
-    holder = sqlite3.connect(db)
-    holder.execute("BEGIN IMMEDIATE")  # another process writing, and not letting go
-    estimate = TagEstimate("A", (1.0, 1.0, 0.5), (0.1, 0.1, 0.2), 0.05, True, 10, 10, (0.1, 0.1, 0.2))
-    with pytest.raises(InputDataError, match="stayed busy for 0 s"):
-        inv.record(run, 0, [estimate])
-    recorder = InventoryRecorder(inv, run)
-    event = type("Event", (), {"step": 1, "estimates": (estimate,)})()
-    recorder(event)  # no exception: the session keeps its result
-    assert recorder.error is not None and "busy" in recorder.error
-    holder.rollback()
-    holder.close()
-    inv.close()
-
-
-def test_a_damaged_meta_table_is_one_line(tmp_path):
-    db = tmp_path / "damaged.sqlite"
-    Inventory(db).close()
-    con = sqlite3.connect(db)
-    con.execute("UPDATE meta SET value='two' WHERE key='schema_version'")
-    con.commit()
-    con.close()
-    with pytest.raises(InputDataError, match="meta table is damaged"):
-        Inventory(db)
-
-
-@pytest.fixture
-def read_only_folder(tmp_path):
-    """A folder and its files that this process cannot write: ``chattr +i`` as root, mode 0555 else."""
-    import os
-    import shutil
-    import subprocess
-
-    folder = tmp_path / "archive"
-    folder.mkdir()
-
-    def lock():
-        files = [str(p) for p in folder.iterdir()]
-        if os.geteuid() != 0:
-            for f in files:
-                os.chmod(f, 0o444)
-            os.chmod(folder, 0o555)
-            return
-        if shutil.which("chattr") is None:
-            pytest.skip("running as root without chattr: no way to make a file read-only to root")
-        done = subprocess.run(["chattr", "+i", *files, str(folder)], capture_output=True)
-        if done.returncode != 0:
-            pytest.skip(f"this filesystem has no immutable flag ({done.stderr.decode().strip()})")
-
-    yield folder, lock
-    if os.geteuid() == 0:
-        subprocess.run(["chattr", "-i", *map(str, folder.iterdir()), str(folder)], capture_output=True)
-    else:
-        os.chmod(folder, 0o755)
-
-
-def test_a_read_only_inventory_can_be_listed_shown_and_exported(read_only_folder, capsys):
-    folder, lock = read_only_folder
-    db = folder / "inv.sqlite"
-    inv = Inventory(db)
-    run = inv.start_run("simulate")
-    estimate = TagEstimate("A", (1.0, 1.0, 0.5), (0.1, 0.1, 0.2), 0.05, True, 10, 10, (0.1, 0.1, 0.2))
-    inv.record(run, 0, [estimate])
-    inv.finish_run(run, [estimate])
-    inv.close()
-    before = db.read_bytes()
-    lock()  # a read-only mount, an archived copy: the folder and the file
-    with pytest.raises(sqlite3.OperationalError):
-        sqlite3.connect(db).execute("CREATE TABLE probe (x)")  # truly not writable, even by root
-    for args in (["inventory", "list"], ["inventory", "show", "A"], ["inventory", "export", "--csv", "-"]):
-        assert main([*args, "--db", str(db)]) == 0, args
-    out = capsys.readouterr().out
-    assert out.count("1.00") >= 3 and "run_id,epc" in out
-    assert db.read_bytes() == before and sorted(p.name for p in folder.iterdir()) == ["inv.sqlite"]
-
-
-def test_listing_a_missing_inventory_is_one_line_and_creates_nothing(tmp_path, capsys):
-    db = tmp_path / "nowhere" / "inv.sqlite"
-    assert main(["inventory", "list", "--db", str(db)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "no inventory here" in err and not db.parent.exists()

@@ -12,8 +12,9 @@ from rlsar.errors import RlsarError
 EXIT_BAD_INPUT = 2
 
 
-db_option = click.option("--db", "db_path", type=click.Path(path_type=Path),
-                         help="inventory database (default: $RLSAR_DB or ~/.local/share/rlsar)")
+db_option = click.option("--db", "db_path",
+                         help="inventory: a SQLite file or postgresql://user@host:port/db "
+                              "(default: $RLSAR_DB or ~/.local/share/rlsar/inventory.sqlite)")
 
 
 def max_steps_option(minimum: int = 0):
@@ -64,7 +65,9 @@ class SessionOutputs:
 
             self.inventory = Inventory(db_path)
             self.run_id = self.inventory.start_run(command, planner=planner, source=source,
-                                                   settings=settings_to_dict(settings))
+                                                   settings=settings_to_dict(settings),
+                                                   site=settings.site.store,
+                                                   track=settings.site.track)
             self.recorder = InventoryRecorder(self.inventory, self.run_id)
             self.listeners.append(self.recorder)
 

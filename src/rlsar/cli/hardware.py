@@ -107,7 +107,7 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
         reader_url: str | None, scene_path: str | None, planner: str, targets: str | None,
         max_steps: int, record: Path | None, config_path: str, seed: int, timeout_s: float,
         json_out: str, twin_path: Path | None, twin_live: bool, cloud_path: Path | None,
-        camera: bool, no_db: bool, db_path: Path | None) -> None:
+        camera: bool, no_db: bool, db_path: str | None) -> None:
     """The closed loop on real hardware, through an edge agent or with local devices."""
     import numpy as np
 

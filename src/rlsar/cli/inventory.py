@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import click
 
@@ -17,7 +16,7 @@ def inventory() -> None:
 
 @inventory.command("list")
 @db_option
-def inventory_list(db_path: Path | None) -> None:
+def inventory_list(db_path: str | None) -> None:
     """Every known tag, its latest converged position, and whether it moved."""
     from rlsar.inventory import Inventory
 
@@ -35,7 +34,7 @@ def inventory_list(db_path: Path | None) -> None:
 @inventory.command("show")
 @click.argument("epc")
 @db_option
-def inventory_show(epc: str, db_path: Path | None) -> None:
+def inventory_show(epc: str, db_path: str | None) -> None:
     """The estimate history of one tag."""
     from rlsar.inventory import Inventory
 
@@ -56,7 +55,7 @@ def inventory_show(epc: str, db_path: Path | None) -> None:
 @inventory.command("export")
 @click.option("--csv", "csv_out", required=True, help="CSV path, or - for stdout")
 @db_option
-def inventory_export(csv_out: str, db_path: Path | None) -> None:
+def inventory_export(csv_out: str, db_path: str | None) -> None:
     """Every stored estimate as CSV."""
     from rlsar.inventory import Inventory
 

@@ -23,7 +23,7 @@ from rlsar.records import ScanLog, path_length_m, read_feedback, read_reads, wri
 @output_options
 def localize(measurements: Path, feedback: Path, config_path: Path | None,
              targets: str | None, json_out: str, twin_path: Path | None, twin_live: bool,
-             cloud_path: Path | None, camera: bool, no_db: bool, db_path: Path | None) -> None:
+             cloud_path: Path | None, camera: bool, no_db: bool, db_path: str | None) -> None:
     """Localize every target tag in recorded logs (thesis §3.2)."""
     settings = load_settings(config_path)
     target_list = parse_targets(targets)
@@ -72,7 +72,7 @@ def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -
 @output_options
 def replay(directory: Path, config_path: str, targets: str | None, json_out: str,
            twin_path: Path | None, twin_live: bool, cloud_path: Path | None, camera: bool,
-           no_db: bool, db_path: Path | None) -> None:
+           no_db: bool, db_path: str | None) -> None:
     """Re-localize a recorded session (a --record folder) offline."""
     from rlsar.records import read_recording, read_scene
 

@@ -30,7 +30,7 @@ from rlsar.records import write_json
 def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: Path | None,
              config_path: str, json_out: str, quiet: bool, twin_path: Path | None,
              twin_live: bool, cloud_path: Path | None, camera: bool, no_db: bool,
-             db_path: Path | None) -> None:
+             db_path: str | None) -> None:
     """One closed-loop localization episode in the simulator (thesis §4.2)."""
     from rlsar.experiments.episode import load_scene, run_episode
     from rlsar.planning.registry import make_planner

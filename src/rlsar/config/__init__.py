@@ -19,12 +19,14 @@ from rlsar.config.sections import (
     SarConfig,
     Settings,
     SimConfig,
+    SiteConfig,
     Span,
     TrackConfig,
 )
 
 __all__ = [
     "BOUND_TOLERANCE_M", "DEFAULT_MAX_STEPS", "PACKAGED_CONFIGS", "SPEED_OF_LIGHT", "CameraConfig",
-    "ConvergenceConfig", "GridConfig", "RadioConfig", "ReaderConfig", "RegionConfig", "SarConfig", "Settings",
-    "SimConfig", "Span", "TrackConfig", "load_settings", "settings_from_dict", "settings_to_dict",
+    "ConvergenceConfig", "GridConfig", "RadioConfig", "ReaderConfig", "RegionConfig", "SarConfig",
+    "Settings", "SimConfig", "SiteConfig", "Span", "TrackConfig", "load_settings", "settings_from_dict",
+    "settings_to_dict",
 ]

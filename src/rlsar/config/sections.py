@@ -266,6 +266,20 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class SiteConfig:
+    """Where a run happens: the store and the track, so one inventory can hold many of each."""
+
+    store: str = "default"  # the store (site) name, as the inventory and its web map show it
+    track: str = "default"  # the track's name within the store
+
+    def check(self) -> None:
+        """Raise ConfigError, naming the key, if a name is empty."""
+        for key in ("store", "track"):
+            if not getattr(self, key).strip():
+                raise ConfigError(f"site.{key}: must not be empty")
+
+
+@dataclass(frozen=True)
 class CameraConfig:
     """A depth camera on the antenna carriage, looking straight down (thesis §4.1, ch. 7).
 
@@ -298,6 +312,7 @@ class Settings:
     convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+    site: SiteConfig = field(default_factory=SiteConfig)
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range or too costly."""

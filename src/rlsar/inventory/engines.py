@@ -1,0 +1,229 @@
+"""The two database engines behind the inventory: SQLite (embedded) and PostgreSQL (shared).
+
+Both take the same plain SQL with ``?`` placeholders and give one transaction
+per write. SQLite runs in WAL mode and a writer takes the lock at the start of
+its transaction (``BEGIN IMMEDIATE``); PostgreSQL is reached through psycopg 3
+and its connection pool (the ``rlsar[postgres]`` extra), and schema changes
+are serialised by an advisory lock, so many processes may open a new database
+at once on either engine.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote, urlsplit, urlunsplit
+
+from rlsar.errors import InputDataError
+
+LOCK_WAIT_S = 30.0  # [s] a write waits this long for another writer's lock before it gives up
+CONNECT_WAIT_S = 10.0  # [s] a PostgreSQL server that does not answer within this is an error
+POOL_SIZE = 4  # connections a process keeps to PostgreSQL
+SCHEMA_LOCK_KEY = 7_143_311  # the advisory lock that serialises schema changes on PostgreSQL
+
+
+class Tx:
+    """One open transaction: ``execute`` returns the rows (if any)."""
+
+    def __init__(self, cursor: Any, placeholder: str) -> None:
+        self._cursor = cursor
+        self._placeholder = placeholder
+
+    def _sql(self, sql: str) -> str:
+        return sql if self._placeholder == "?" else sql.replace("?", self._placeholder)
+
+    def execute(self, sql: str, params: Sequence[Any] = ()) -> list[tuple]:
+        """Run one statement; its rows, or ``[]``."""
+        self._cursor.execute(self._sql(sql), tuple(params))
+        return list(self._cursor.fetchall()) if self._cursor.description else []
+
+    def executemany(self, sql: str, rows: Sequence[Sequence[Any]]) -> None:
+        """Run one statement for every row."""
+        if rows:
+            self._cursor.executemany(self._sql(sql), [tuple(r) for r in rows])
+
+    def columns(self) -> list[str]:
+        """The column names of the last query."""
+        return [d[0] for d in self._cursor.description or ()]
+
+
+class SqliteEngine:
+    """An inventory file: WAL mode, one writer at a time, readers never blocked."""
+
+    name = "sqlite"
+    id_column = "INTEGER PRIMARY KEY"
+
+    def __init__(self, path: Path, *, readonly: bool = False) -> None:
+        self.path = path
+        self.where = str(path)
+        if readonly:
+            self.db = self._open_readonly()
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.db = sqlite3.connect(path, timeout=LOCK_WAIT_S, isolation_level=None,
+                                      check_same_thread=False)
+            self.db.execute("PRAGMA journal_mode=WAL")
+        except sqlite3.OperationalError as exc:
+            raise InputDataError(self.locked(exc)) from None
+        except sqlite3.DatabaseError as exc:
+            raise InputDataError(f"{path}: not an rlsar inventory ({exc})") from None
+
+    def _open_readonly(self) -> sqlite3.Connection:
+        """Open for reading only: nothing is created, migrated or written.
+
+        A WAL database opened read-only needs its ``-shm`` file; where the
+        folder is read-only too (a read-only mount, an archive) and that file
+        cannot be made, the database is opened as immutable: no process can
+        be writing a WAL beside it then.
+        """
+        if not self.path.is_file():
+            raise InputDataError(f"{self.path}: no inventory here")
+        uri = f"file:{quote(str(self.path.resolve()))}?mode=ro"
+        for suffix in ("", "&immutable=1"):
+            db = sqlite3.connect(uri + suffix, uri=True, timeout=LOCK_WAIT_S, check_same_thread=False)
+            try:
+                db.execute("SELECT name FROM sqlite_master").fetchall()
+                return db
+            except sqlite3.OperationalError:
+                db.close()
+                if suffix:
+                    raise InputDataError(f"{self.path}: cannot read the inventory") from None
+            except sqlite3.DatabaseError as exc:
+                db.close()
+                raise InputDataError(f"{self.path}: not an rlsar inventory ({exc})") from None
+        raise AssertionError("unreachable")  # pragma: no cover
+
+    def locked(self, exc: Exception) -> str:
+        """The one line for a lock held past ``LOCK_WAIT_S`` (or a file that cannot be written)."""
+        return f"{self.where}: the inventory stayed busy for {LOCK_WAIT_S:.0f} s ({exc})"
+
+    @contextmanager
+    def write(self, *, schema: bool = False) -> Iterator[Tx]:
+        """One transaction holding the write lock from its start."""
+        try:
+            self.db.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise InputDataError(self.locked(exc)) from None
+        try:
+            yield Tx(self.db.cursor(), "?")
+            self.db.execute("COMMIT")
+        except sqlite3.OperationalError as exc:
+            self.db.execute("ROLLBACK")
+            raise InputDataError(self.locked(exc)) from None
+        except sqlite3.DatabaseError as exc:
+            self.db.execute("ROLLBACK")
+            raise InputDataError(f"{self.where}: not an rlsar inventory ({exc})") from None
+        except BaseException:
+            self.db.execute("ROLLBACK")
+            raise
+
+    @contextmanager
+    def read(self) -> Iterator[Tx]:
+        """A cursor for queries."""
+        try:
+            yield Tx(self.db.cursor(), "?")
+        except sqlite3.DatabaseError as exc:
+            raise InputDataError(f"{self.where}: cannot read the inventory ({exc})") from None
+
+    def tables(self, tx: Tx) -> set[str]:
+        """The tables in the database."""
+        return {r[0] for r in tx.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+
+    def close(self) -> None:
+        """Close the file."""
+        self.db.close()
+
+
+class PostgresEngine:
+    """A PostgreSQL inventory shared by many tracks and stores, through a psycopg connection pool."""
+
+    name = "postgresql"
+    id_column = "BIGINT GENERATED BY DEFAULT AS IDENTITY PRIMARY KEY"
+
+    def __init__(self, url: str, *, readonly: bool = False) -> None:
+        try:
+            import psycopg
+            from psycopg_pool import ConnectionPool
+        except ImportError as exc:
+            raise InputDataError(f"a PostgreSQL inventory needs the postgres extra: "
+                                 f"pip install 'rlsar[postgres]' ({exc})") from None
+        self._psycopg = psycopg
+        self.where = _without_password(url)
+        options = "-c default_transaction_read_only=on" if readonly else ""
+        self.pool = ConnectionPool(url, min_size=1, max_size=POOL_SIZE, open=False,
+                                   kwargs={"options": options, "connect_timeout": int(CONNECT_WAIT_S)})
+        try:
+            self.pool.open(wait=True, timeout=CONNECT_WAIT_S)
+        except Exception as exc:
+            self.pool.close()
+            raise InputDataError(f"{self.where}: cannot connect to the PostgreSQL inventory "
+                                 f"({_first_line(exc)})") from None
+
+    def locked(self, exc: Exception) -> str:
+        """The one line for a lock held past ``LOCK_WAIT_S`` or a failed statement."""
+        return f"{self.where}: the inventory stayed busy for {LOCK_WAIT_S:.0f} s ({_first_line(exc)})"
+
+    @contextmanager
+    def write(self, *, schema: bool = False) -> Iterator[Tx]:
+        """One transaction; with ``schema``, it holds the lock that serialises schema changes."""
+        psycopg = self._psycopg
+        try:
+            with self.pool.connection(timeout=LOCK_WAIT_S) as conn, conn.transaction():
+                cur = conn.cursor()
+                cur.execute(f"SET LOCAL lock_timeout = '{int(LOCK_WAIT_S * 1000)}ms'")
+                if schema:
+                    cur.execute("SELECT pg_advisory_xact_lock(%s)", (SCHEMA_LOCK_KEY,))
+                yield Tx(cur, "%s")
+        except psycopg.errors.LockNotAvailable as exc:
+            raise InputDataError(self.locked(exc)) from None
+        except psycopg.OperationalError as exc:
+            raise InputDataError(f"{self.where}: lost the PostgreSQL inventory ({_first_line(exc)})"
+                                 ) from None
+        except psycopg.DatabaseError as exc:
+            raise InputDataError(f"{self.where}: {_first_line(exc)}") from None
+
+    @contextmanager
+    def read(self) -> Iterator[Tx]:
+        """A cursor for queries, in a read-only transaction."""
+        psycopg = self._psycopg
+        try:
+            with self.pool.connection(timeout=LOCK_WAIT_S) as conn:
+                yield Tx(conn.cursor(), "%s")
+        except psycopg.OperationalError as exc:
+            raise InputDataError(f"{self.where}: lost the PostgreSQL inventory ({_first_line(exc)})"
+                                 ) from None
+        except psycopg.DatabaseError as exc:
+            raise InputDataError(f"{self.where}: {_first_line(exc)}") from None
+
+    def tables(self, tx: Tx) -> set[str]:
+        """The tables in the connection's schema."""
+        rows = tx.execute("SELECT table_name FROM information_schema.tables "
+                          "WHERE table_schema = current_schema()")
+        return {r[0] for r in rows}
+
+    def close(self) -> None:
+        """Close the pool."""
+        self.pool.close()
+
+
+def is_postgres_url(target: str | os.PathLike | None) -> bool:
+    """Whether ``--db`` names a PostgreSQL server rather than a file."""
+    return isinstance(target, str) and target.startswith(("postgresql://", "postgres://"))
+
+
+def _without_password(url: str) -> str:
+    parts = urlsplit(url)
+    if parts.password is None:
+        return url
+    netloc = parts.netloc.replace(f":{parts.password}@", ":***@")
+    return urlunsplit(parts._replace(netloc=netloc))
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return text.splitlines()[0]

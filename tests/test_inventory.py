@@ -1,0 +1,239 @@
+"""The inventory on both engines: the same tests on SQLite and on a real PostgreSQL server."""
+
+import sqlite3
+import subprocess
+import sys
+
+import pytest
+
+from rlsar.cli import main
+from rlsar.errors import InputDataError
+from rlsar.inventory import SCHEMA_V1, SCHEMA_VERSION, Inventory, InventoryRecorder
+from rlsar.sar.localizer import TagEstimate
+
+
+def _estimate(epc, x, converged=True, y=1.0):
+    return TagEstimate(epc, (x, y, 0.5), (0.2, 0.2, 0.4), 0.05, converged, 100, 100, (0.2, 0.2, 0.4))
+
+
+def _raw(target):
+    """A plain connection to the database behind ``target``, for what the tests do behind its back."""
+    if target.startswith("postgresql://"):
+        import psycopg
+
+        return psycopg.connect(target, autocommit=True)
+    return sqlite3.connect(target, isolation_level=None)
+
+
+def test_round_trip_moved_flag_history_and_export(inventory_target, tmp_path):
+    inv = Inventory(inventory_target)
+    run = inv.start_run("simulate", planner="random", site="store-7", track="aisle-3")
+    inv.record(run, 0, [_estimate("A", 1.0), _estimate("B", 2.0, converged=False)])
+    inv.record(run, 1, [_estimate("A", 1.0), _estimate("B", 2.0)])
+    assert inv.finish_run(run, [_estimate("A", 1.0), _estimate("B", 2.0)]) == []
+    run2 = inv.start_run("simulate", site="store-7", track="aisle-4")  # another track sees B moved
+    moved = inv.finish_run(run2, [_estimate("A", 1.05), _estimate("B", 2.6)])
+    assert moved == ["B"]
+    tags = {t.epc: t for t in inv.tags()}
+    assert tags["B"].moved and not tags["A"].moved and tags["B"].x == pytest.approx(2.6)
+    assert tags["B"].track == "aisle-4" and tags["B"].region == pytest.approx((0.2, 0.2, 0.4))
+    assert [t.epc for t in inv.tags(site="store-7", track="aisle-4")] == ["A", "B"]
+    hist = inv.history("B")
+    assert [h["step"] for h in hist] == [0, 1] and [h["converged"] for h in hist] == [0, 1]
+    assert {h["track"] for h in hist} == {"aisle-3"}
+    assert inv.export_csv(tmp_path / "e.csv") == 4
+    assert (tmp_path / "e.csv").read_text().splitlines()[0].endswith(",site,track")
+    runs = inv.runs()
+    assert [r["id"] for r in runs] == [run2, run] and all(r["finished_at"] for r in runs)
+    assert inv.schema_version == SCHEMA_VERSION
+    inv.close()
+
+
+def test_an_older_database_is_migrated_and_a_newer_one_refused(inventory_target):
+    inv = Inventory(inventory_target)
+    id_column = inv.engine.id_column
+    inv.close()
+    raw = _raw(inventory_target)
+    for table in ("estimates", "tags", "runs", "meta"):
+        raw.execute(f"DROP TABLE {table}")
+    for statement in SCHEMA_V1.format(id=id_column).split(";"):
+        if statement.strip():
+            raw.execute(statement)
+    raw.execute("INSERT INTO meta VALUES ('schema_version', '1')")
+    raw.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES ('X', 1, 1)")
+    inv = Inventory(inventory_target)  # version 1 → 3: the region, then the site and track
+    assert inv.schema_version == 3 and [t.epc for t in inv.tags()] == ["X"]
+    run = inv.start_run("simulate", site="s", track="t")
+    inv.finish_run(run, [_estimate("X", 1.0)])
+    assert inv.tags()[0].site == "s"
+    inv.close()
+    raw.execute("UPDATE meta SET value='99'")
+    raw.close()
+    with pytest.raises(InputDataError, match="newer than this rlsar"):
+        Inventory(inventory_target)
+
+
+def test_a_damaged_meta_table_is_one_line(inventory_target):
+    Inventory(inventory_target).close()
+    raw = _raw(inventory_target)
+    raw.execute("UPDATE meta SET value='two' WHERE key='schema_version'")
+    raw.close()
+    with pytest.raises(InputDataError, match="meta table is damaged"):
+        Inventory(inventory_target)
+
+
+def test_a_writer_lock_held_too_long_is_one_line_and_the_session_goes_on(inventory_target,
+                                                                          monkeypatch):
+    import rlsar.inventory.engines as engines
+
+    monkeypatch.setattr(engines, "LOCK_WAIT_S", 0.3)
+    inv = Inventory(inventory_target)
+    run = inv.start_run("simulate")
+    holder = _raw(inventory_target)
+    if inventory_target.startswith("postgresql://"):  # another process writing, and not letting go
+        holder.autocommit = False
+        holder.execute("LOCK TABLE estimates IN EXCLUSIVE MODE")
+    else:
+        holder.execute("BEGIN IMMEDIATE")
+    estimate = _estimate("A", 1.0)
+    with pytest.raises(InputDataError, match="stayed busy for 0 s"):
+        inv.record(run, 0, [estimate])
+    recorder = InventoryRecorder(inv, run)
+    recorder(type("Event", (), {"step": 1, "estimates": (estimate,)})())  # no exception
+    assert recorder.error is not None and "busy" in recorder.error
+    holder.rollback() if inventory_target.startswith("postgresql://") else holder.execute("ROLLBACK")
+    holder.close()
+    inv.record(run, 2, [estimate])  # the lock gone, writing works again
+    assert len(inv.history("A")) == 1
+    inv.close()
+
+
+def test_three_processes_opening_a_new_database_at_once_all_succeed(inventory_target, tmp_path):
+    code = "import sys; from rlsar.inventory import Inventory; print(Inventory(sys.argv[1]).schema_version)"
+    targets = [inventory_target] if inventory_target.startswith("postgresql://") else \
+        [str(tmp_path / f"new{attempt}.sqlite") for attempt in range(4)]
+    for target in targets:
+        procs = [subprocess.Popen([sys.executable, "-c", code, target], stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True) for _ in range(3)]
+        outs = [p.communicate(timeout=120) for p in procs]
+        assert [p.returncode for p in procs] == [0, 0, 0], [err for _, err in outs]
+        assert [out.strip() for out, _ in outs] == [str(SCHEMA_VERSION)] * 3
+
+
+WRITER = """
+import sys, time
+from rlsar.inventory import Inventory
+from rlsar.sar.localizer import TagEstimate
+target, worker, scans = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+inv = Inventory(target)
+run = inv.start_run("simulate", site="store-%d" % (worker % 2), track="track-%d" % worker)
+for step in range(scans):
+    estimates = [TagEstimate("W%d-T%d" % (worker, k), (1.0 + 0.01 * step, 1.0, 0.5), (0.2, 0.2, 0.4),
+                             0.05, step == scans - 1, 10, 10, (0.2, 0.2, 0.4)) for k in range(5)]
+    inv.record(run, step, estimates)
+inv.finish_run(run, estimates, total_distance_m=float(worker), all_converged=True)
+inv.close()
+"""
+
+
+def test_concurrent_writers_lose_nothing_and_a_killed_run_stays_unfinished(inventory_target):
+    Inventory(inventory_target).close()
+    writers, scans = 4, 20
+    procs = [subprocess.Popen([sys.executable, "-c", WRITER, inventory_target, str(w), str(scans)],
+                              stderr=subprocess.PIPE, text=True) for w in range(writers)]
+    killed = subprocess.Popen([sys.executable, "-c", WRITER, inventory_target, "9", "100000"],
+                              stderr=subprocess.PIPE, text=True)
+    for p in procs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    killed.kill()
+    killed.communicate(timeout=30)
+    inv = Inventory(inventory_target, readonly=True)
+    runs = inv.runs()
+    finished = [r for r in runs if r["finished_at"] is not None]
+    assert len(finished) == writers and len(runs) == writers + 1
+    (unfinished,) = [r for r in runs if r["finished_at"] is None]
+    assert unfinished["track"] == "track-9"
+    raw = _raw(inventory_target)
+    per_run = dict(raw.execute("SELECT run_id, COUNT(*) FROM estimates GROUP BY run_id").fetchall())
+    steps = dict(raw.execute("SELECT run_id, COUNT(DISTINCT step) FROM estimates "
+                             "GROUP BY run_id").fetchall())
+    raw.close()
+    for r in finished:  # every scan arrived, whole: five estimates per scan
+        assert per_run[r["id"]] == 5 * scans and steps[r["id"]] == scans
+    assert per_run.get(unfinished["id"], 0) % 5 == 0  # the killed run: no scan half-written
+    assert len([t for t in inv.tags() if t.converged_at is not None]) == 5 * writers
+    inv.close()
+
+
+def test_inventory_commands_read_a_postgresql_database(postgres_server, capsys):
+    url = postgres_server.new_database()
+    inv = Inventory(url)
+    run = inv.start_run("simulate", site="s", track="t")
+    inv.record(run, 0, [_estimate("A", 1.0)])
+    inv.finish_run(run, [_estimate("A", 1.0)])
+    inv.close()
+    assert main(["inventory", "list", "--db", url]) == 0
+    assert "A" in capsys.readouterr().out
+    assert main(["inventory", "show", "A", "--db", url]) == 0
+    assert main(["inventory", "export", "--csv", "-", "--db", url]) == 0
+    assert capsys.readouterr().out.count("\n") >= 3
+
+
+def test_an_unreachable_postgresql_server_is_one_line(capsys):
+    assert main(["inventory", "list", "--db", "postgresql://nobody:secret@127.0.0.1:9/none"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot connect" in err and "secret" not in err
+@pytest.fixture
+def read_only_folder(tmp_path):
+    """A folder and its files that this process cannot write: ``chattr +i`` as root, mode 0555 else."""
+    import os
+    import shutil
+    import subprocess
+
+    folder = tmp_path / "archive"
+    folder.mkdir()
+
+    def lock():
+        files = [str(p) for p in folder.iterdir()]
+        if os.geteuid() != 0:
+            for f in files:
+                os.chmod(f, 0o444)
+            os.chmod(folder, 0o555)
+            return
+        if shutil.which("chattr") is None:
+            pytest.skip("running as root without chattr: no way to make a file read-only to root")
+        done = subprocess.run(["chattr", "+i", *files, str(folder)], capture_output=True)
+        if done.returncode != 0:
+            pytest.skip(f"this filesystem has no immutable flag ({done.stderr.decode().strip()})")
+
+    yield folder, lock
+    if os.geteuid() == 0:
+        subprocess.run(["chattr", "-i", *map(str, folder.iterdir()), str(folder)], capture_output=True)
+    else:
+        os.chmod(folder, 0o755)
+
+
+def test_a_read_only_inventory_can_be_listed_shown_and_exported(read_only_folder, capsys):
+    folder, lock = read_only_folder
+    db = folder / "inv.sqlite"
+    inv = Inventory(db)
+    run = inv.start_run("simulate")
+    estimate = TagEstimate("A", (1.0, 1.0, 0.5), (0.1, 0.1, 0.2), 0.05, True, 10, 10, (0.1, 0.1, 0.2))
+    inv.record(run, 0, [estimate])
+    inv.finish_run(run, [estimate])
+    inv.close()
+    before = db.read_bytes()
+    lock()  # a read-only mount, an archived copy: the folder and the file
+    with pytest.raises(sqlite3.OperationalError):
+        sqlite3.connect(db).execute("CREATE TABLE probe (x)")  # truly not writable, even by root
+    for args in (["inventory", "list"], ["inventory", "show", "A"], ["inventory", "export", "--csv", "-"]):
+        assert main([*args, "--db", str(db)]) == 0, args
+    out = capsys.readouterr().out
+    assert out.count("1.00") >= 3 and "run_id,epc" in out
+    assert db.read_bytes() == before and sorted(p.name for p in folder.iterdir()) == ["inv.sqlite"]
+
+
+def test_listing_a_missing_inventory_is_one_line_and_creates_nothing(tmp_path, capsys):
+    db = tmp_path / "nowhere" / "inv.sqlite"
+    assert main(["inventory", "list", "--db", str(db)]) == 2
