@@ -67,7 +67,8 @@ class SessionOutputs:
             self.run_id = self.inventory.start_run(command, planner=planner, source=source,
                                                    settings=settings_to_dict(settings),
                                                    site=settings.site.store,
-                                                   track=settings.site.track)
+                                                   track=settings.site.track,
+                                                   labels=_item_labels(scene))
             self.recorder = InventoryRecorder(self.inventory, self.run_id)
             self.listeners.append(self.recorder)
 
@@ -89,6 +90,14 @@ class SessionOutputs:
         if self.twin is not None:
             self.twin.close()
         return moved
+
+
+def _item_labels(scene) -> dict[str, str]:
+    """What each tagged item is, from a scene's ``items`` (the store scene has them)."""
+    items = scene.extra.get("items") if scene is not None else None
+    if not isinstance(items, dict):
+        return {}
+    return {str(k): str(v) for k, v in items.items() if isinstance(v, str)}
 
 
 def parse_targets(value: str | None) -> list[str] | None:

@@ -1,8 +1,9 @@
-"""The inventory commands: list, show, export."""
+"""The inventory commands: list, show, export, serve."""
 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import click
 
@@ -66,3 +67,30 @@ def inventory_export(csv_out: str, db_path: str | None) -> None:
         click.echo(f"wrote {n} estimates to {csv_out}", err=True)
 
 
+
+
+@inventory.command("serve")
+@db_option
+@click.option("--bind", default="127.0.0.1:8000", show_default=True, help="HOST:PORT to listen on")
+@click.option("--token-file", type=click.Path(path_type=Path),
+              help="a file holding the token every request must carry; required beyond loopback")
+def inventory_serve(db_path: str | None, bind: str, token_file: Path | None) -> None:
+    """A read-only web map of the inventory, with a JSON API under /api/."""
+    from rlsar.inventory import Inventory
+    from rlsar.inventory.web import is_loopback, read_token, serve
+
+    host, _, port_text = bind.rpartition(":")
+    host = host.strip("[]")
+    if not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise click.BadParameter(f"{bind!r}: expected HOST:PORT", param_hint="--bind")
+    token = read_token(token_file) if token_file is not None else None
+    if token is None and not is_loopback(host):
+        raise click.BadParameter(f"{host}: serving beyond loopback needs --token-file",
+                                 param_hint="--bind")
+    inv = Inventory(db_path, readonly=True)
+    click.echo(f"rlsar inventory: serving http://{bind}/ (read-only{', token required' if token else ''})",
+               err=True)
+    try:
+        serve(inv, host, int(port_text), token=token)
+    finally:
+        inv.close()

@@ -42,6 +42,7 @@ ALTER TABLE runs ADD COLUMN site TEXT NOT NULL DEFAULT 'default';
 ALTER TABLE runs ADD COLUMN track TEXT NOT NULL DEFAULT 'default';
 ALTER TABLE tags ADD COLUMN site TEXT;
 ALTER TABLE tags ADD COLUMN track TEXT;
+ALTER TABLE tags ADD COLUMN label TEXT;
 CREATE INDEX runs_by_site ON runs (site, track);
 """,
 }

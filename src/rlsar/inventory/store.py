@@ -62,6 +62,7 @@ class TagRecord:
     site: str | None = None
     track: str | None = None
     region: tuple[float | None, float | None, float | None] = (None, None, None)
+    label: str | None = None
 
 
 class Inventory:
@@ -84,6 +85,7 @@ class Inventory:
             path = Path(target) if target is not None else default_path()
             self.engine = SqliteEngine(path, readonly=readonly)
         self.where = self.engine.where
+        self._labels: dict[int, dict[str, str]] = {}  # run → EPC → what the item is
         try:
             if readonly:
                 with self.engine.read() as tx:
@@ -142,15 +144,20 @@ class Inventory:
 
     def start_run(self, command: str, *, planner: str | None = None, source: str | None = None,
                   settings: dict[str, Any] | None = None, site: str = DEFAULT_SITE,
-                  track: str = DEFAULT_SITE) -> int:
-        """Record the start of a run on one store's track; returns its id."""
+                  track: str = DEFAULT_SITE, labels: dict[str, str] | None = None) -> int:
+        """Record the start of a run on one store's track; returns its id.
+
+        ``labels`` names the items behind EPCs (a scene's ``items``); the tags keep them.
+        """
         with self.engine.write() as tx:
             rows = tx.execute(
                 "INSERT INTO runs (started_at, command, planner, source, settings, site, track) "
                 "VALUES (?,?,?,?,?,?,?) RETURNING id",
                 (time.time(), command, planner, source, json.dumps(settings) if settings else None,
                  site, track))
-        return int(rows[0][0])
+        run_id = int(rows[0][0])
+        self._labels[run_id] = dict(labels or {})
+        return run_id
 
     def record(self, run_id: int, step: int, estimates: Sequence[TagEstimate],
                t: float | None = None) -> None:
@@ -164,10 +171,12 @@ class Inventory:
             site, track = tx.execute("SELECT site, track FROM runs WHERE id=?", (run_id,))[0]
             tx.executemany(f"INSERT INTO estimates ({', '.join(ESTIMATE_COLUMNS)}) "
                            f"VALUES ({','.join('?' * len(ESTIMATE_COLUMNS))})", rows)
+            labels = self._labels.get(run_id, {})
             tx.executemany(
-                "INSERT INTO tags (epc, first_seen, last_seen, site, track) VALUES (?,?,?,?,?) "
+                "INSERT INTO tags (epc, first_seen, last_seen, site, track, label) VALUES (?,?,?,?,?,?) "
                 "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen, site=excluded.site, "
-                "track=excluded.track", [(r[1], now, now, site, track) for r in rows])
+                "track=excluded.track, label=COALESCE(excluded.label, tags.label)",
+                [(r[1], now, now, site, track, labels.get(r[1])) for r in rows])
 
     def finish_run(self, run_id: int, estimates: Sequence[TagEstimate], *,
                    total_distance_m: float | None = None, all_converged: bool | None = None,
@@ -212,9 +221,9 @@ class Inventory:
         where, params = _site_filter(site, track, "")
         with self.engine.read() as tx:
             rows = tx.execute("SELECT epc, x, y, z, cx, cy, cz, converged_at, moved, last_seen, site, "
-                              f"track, region_cx, region_cy, region_cz FROM tags{where} ORDER BY epc",
-                              params)
-        return [TagRecord(r[0], *r[1:8], bool(r[8]), r[9], r[10], r[11], tuple(r[12:15]))
+                              f"track, region_cx, region_cy, region_cz, label FROM tags{where} "
+                              f"ORDER BY epc", params)
+        return [TagRecord(r[0], *r[1:8], bool(r[8]), r[9], r[10], r[11], tuple(r[12:15]), r[15])
                 for r in rows]
 
     def history(self, epc: str) -> list[dict[str, Any]]:

@@ -1,0 +1,145 @@
+"""``rlsar inventory serve``: a read-only web map of the inventory for the people on the floor.
+
+A Starlette app (the ``rlsar[web]`` extra) served by uvicorn: one static page
+(``map.html``: a top-down map per store and track with each tag's latest
+estimate and region, green when localized, search by EPC or label, a tag's
+history, the moved tags) over a JSON API under ``/api/`` that serves the same
+data. It binds to loopback unless given a token; with a token every request
+must carry it (``Authorization: Bearer …``, or ``?token=`` once, which sets a
+cookie for the page's own requests), and one without it gets 401.
+"""
+
+from __future__ import annotations
+
+import hmac
+import ipaddress
+import json
+import threading
+from pathlib import Path
+from typing import Any
+
+from rlsar.errors import InputDataError
+from rlsar.inventory.store import Inventory, TagRecord
+
+PAGE = Path(__file__).with_name("map.html")
+COOKIE = "rlsar_token"
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a bind address only this machine can reach."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def read_token(path: Path) -> str:
+    """The token in ``--token-file``: its first line, which must not be empty."""
+    try:
+        text = path.read_text().strip()
+    except OSError as exc:
+        raise InputDataError(f"{path}: cannot read the token file ({exc.strerror})") from None
+    token = text.splitlines()[0].strip() if text else ""
+    if len(token) < 16:
+        raise InputDataError(f"{path}: the token must be at least 16 characters")
+    return token
+
+
+def _tag_json(t: TagRecord) -> dict[str, Any]:
+    return {"epc": t.epc, "label": t.label, "x": t.x, "y": t.y, "z": t.z,
+            "region": list(t.region) if t.region[0] is not None else [t.cx, t.cy, t.cz],
+            "interval": [t.cx, t.cy, t.cz], "localized": t.converged_at is not None,
+            "converged_at": t.converged_at, "moved": t.moved, "last_seen": t.last_seen,
+            "store": t.site, "track": t.track}
+
+
+def create_app(inventory: Inventory, *, token: str | None = None):
+    """The web map's Starlette app over an open (read-only) inventory."""
+    from starlette.applications import Starlette
+    from starlette.requests import Request
+    from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, Response
+    from starlette.routing import Route
+
+    lock = threading.Lock()  # one SQLite connection serves every request thread
+
+    def query(fn, *args, **kwargs):
+        with lock:
+            return fn(*args, **kwargs)
+
+    def authorised(request: Request) -> bool:
+        if token is None:
+            return True
+        header = request.headers.get("authorization", "")
+        given = header[7:] if header.lower().startswith("bearer ") else \
+            request.query_params.get("token") or request.cookies.get(COOKIE, "")
+        return hmac.compare_digest(given.encode(), token.encode())
+
+    async def guard(request: Request, call_next):
+        if not authorised(request):
+            return PlainTextResponse("401: this inventory needs its token", status_code=401)
+        response: Response = await call_next(request)
+        if token is not None and request.query_params.get("token"):
+            response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
+        return response
+
+    def page(request: Request) -> HTMLResponse:
+        return HTMLResponse(PAGE.read_text(encoding="utf-8"))
+
+    def sites(request: Request) -> JSONResponse:
+        runs = query(inventory.runs)
+        out: dict[tuple[str, str], dict[str, Any]] = {}
+        for r in runs:  # newest first: the newest run's track bounds draw the map
+            key = (r["site"], r["track"])
+            if key not in out:
+                settings = json.loads(r["settings"]) if r["settings"] else {}
+                track = settings.get("track", {})
+                out[key] = {"store": r["site"], "track": r["track"], "runs": 0,
+                            "bounds": {"x": track.get("x", [0.0, 3.0]), "y": track.get("y", [0.0, 2.0])}}
+            out[key]["runs"] += 1
+        return JSONResponse(sorted(out.values(), key=lambda s: (s["store"], s["track"])))
+
+    def tags(request: Request) -> JSONResponse:
+        q = request.query_params.get("q", "").strip().lower()
+        found = query(inventory.tags, site=request.query_params.get("store"),
+                      track=request.query_params.get("track"))
+        if q:
+            found = [t for t in found if q in t.epc.lower() or q in (t.label or "").lower()]
+        return JSONResponse([_tag_json(t) for t in found])
+
+    def tag(request: Request) -> JSONResponse:
+        epc = request.path_params["epc"]
+        history = query(inventory.history, epc)
+        if not history:
+            return JSONResponse({"error": f"no tag {epc} in the inventory"}, status_code=404)
+        known = [t for t in query(inventory.tags) if t.epc == epc]
+        return JSONResponse({"tag": _tag_json(known[0]) if known else None, "history": history})
+
+    def moved(request: Request) -> JSONResponse:
+        return JSONResponse([_tag_json(t) for t in query(inventory.tags) if t.moved])
+
+    def runs(request: Request) -> JSONResponse:
+        rows = query(inventory.runs)
+        for r in rows:
+            r.pop("settings", None)
+            r["finished"] = r["finished_at"] is not None
+        return JSONResponse(rows)
+
+    from starlette.middleware import Middleware
+    from starlette.middleware.base import BaseHTTPMiddleware
+
+    routes = [Route("/", page), Route("/api/sites", sites), Route("/api/tags", tags),
+              Route("/api/tags/{epc}", tag), Route("/api/moved", moved), Route("/api/runs", runs)]
+    return Starlette(routes=routes, middleware=[Middleware(BaseHTTPMiddleware, dispatch=guard)])
+
+
+def serve(inventory: Inventory, host: str, port: int, *, token: str | None) -> None:
+    """Serve the map until interrupted; beyond loopback a token is required."""
+    if not is_loopback(host) and token is None:
+        raise InputDataError(f"--bind {host}: serving beyond loopback needs --token-file")
+    try:
+        import uvicorn
+    except ImportError as exc:
+        raise InputDataError(f"the web map needs the web extra: pip install 'rlsar[web]' ({exc})") from None
+    uvicorn.run(create_app(inventory, token=token), host=host, port=port, log_level="warning")
