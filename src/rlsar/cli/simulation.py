@@ -105,7 +105,9 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
 @click.option("--seed", default=1, show_default=True, type=int)
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
-def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
+@click.option("--db", "db_path", help="inventory: a SQLite file or postgresql://… URL "
+                                      "(default: OUT/inventory.sqlite)")
+def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | None) -> None:
     """Simulated end-to-end localization of the thesis store, with results in a folder."""
     import numpy as np
 
@@ -118,7 +120,7 @@ def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
     click.echo(f"rlsar demo: thesis store scene, {len(scene.tags)} tags, planner {planner}, "
                f"seed {seed}", err=True)
     outputs = SessionOutputs(settings_for_scene(settings, scene), scene, twin_path=out / "twin.rrd",
-                       twin_live=False, db_path=out / "inventory.sqlite", no_db=False,
+                       twin_live=False, db_path=db_path or out / "inventory.sqlite", no_db=False,
                        command="demo", planner=planner, source="store")
     episode = run_episode(scene, settings, planner, seed,
                           listeners=[echo_progress, *outputs.listeners], record=out / "recording")
@@ -141,8 +143,9 @@ def demo(out: Path, planner: str, seed: int, config_path: str) -> None:
     click.echo(f"\ndistance {result['total_distance_m']:.2f} m in {result['steps']} steps after "
                f"tau_init; {sum(t['converged'] for t in result['tags'])}/{len(result['tags'])} "
                f"converged; mean 3D error {sum(errs) / max(1, len(errs)):.3f} m")
+    inventory = "" if db_path else "inventory.sqlite and "
     click.echo(f"wrote {out}/result.json, map.png, twin.rrd (open with: rerun {out}/twin.rrd), "
-               f"inventory.sqlite and recording/")
+               f"{inventory}recording/")
 
 
 
