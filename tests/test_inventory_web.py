@@ -19,11 +19,8 @@ BEFORE = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2)), e
 AFTER = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 0.8, 1.6, 0.2)), extra={"items": ITEMS})
 
 
-@pytest.fixture(scope="module")
-def inventory_db(tmp_path_factory):
-    """Two simulated runs on one track; between them B2 was moved."""
-    folder = tmp_path_factory.mktemp("web")
-    db = folder / "inv.sqlite"
+def _two_runs(folder, db):
+    """Two simulated runs on one track into ``db``; between them B2 was moved."""
     calibrated = Path(__file__).resolve().parents[1] / "src" / "rlsar" / "data" / "calibrated.toml"
     (folder / "site.toml").write_text(calibrated.read_text() +
                                       '\n[site]\nstore = "store-7"\ntrack = "aisle-3"\n')
@@ -34,6 +31,21 @@ def inventory_db(tmp_path_factory):
                      "--config", str(folder / "site.toml"),
                      "--json", str(folder / f"{name}.out.json")]) == 0
     return db
+
+
+@pytest.fixture(scope="module")
+def sqlite_db(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("web")
+    return _two_runs(folder, folder / "inv.sqlite")
+
+
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def inventory_db(request, tmp_path_factory):
+    """The two runs on each engine."""
+    if request.param == "sqlite":
+        return request.getfixturevalue("sqlite_db")
+    url = request.getfixturevalue("postgres_server").new_database()
+    return _two_runs(tmp_path_factory.mktemp("web-pg"), url)
 
 
 def test_the_api_serves_sites_tags_search_history_and_moved(inventory_db):
@@ -77,8 +89,8 @@ def test_a_token_is_required_when_one_is_set(inventory_db):
     inv.close()
 
 
-def test_binding_beyond_loopback_without_a_token_is_refused(inventory_db, capsys):
-    assert main(["inventory", "serve", "--db", str(inventory_db), "--bind", "0.0.0.0:8123"]) == 2
+def test_binding_beyond_loopback_without_a_token_is_refused(sqlite_db, capsys):
+    assert main(["inventory", "serve", "--db", str(sqlite_db), "--bind", "0.0.0.0:8123"]) == 2
     assert "needs --token-file" in capsys.readouterr().err
 
 
@@ -95,9 +107,10 @@ def _serve(db, bind, *extra):
     deadline = time.monotonic() + 30
     while True:
         try:
-            urllib.request.urlopen(url + "/api/sites", timeout=1)
-            return proc, url
-        except urllib.error.HTTPError:  # 401: up, and guarded
+            with urllib.request.urlopen(url + "/api/sites", timeout=1):
+                return proc, url
+        except urllib.error.HTTPError as exc:  # 401: up, and guarded
+            exc.close()
             return proc, url
         except OSError:
             assert proc.poll() is None, proc.stderr.read()
@@ -114,8 +127,9 @@ def _chromium():
 
 
 @pytest.mark.slow  # a real browser
-def test_the_page_in_a_real_browser_shows_the_map_finds_a_tag_and_lists_the_moved_one(inventory_db,
+def test_the_page_in_a_real_browser_shows_the_map_finds_a_tag_and_lists_the_moved_one(sqlite_db,
                                                                                         tmp_path):
+    inventory_db = sqlite_db
     sync_api = pytest.importorskip("playwright.sync_api")
     chromium = _chromium()
     proc, url = _serve(inventory_db, f"127.0.0.1:{_free_port()}")
@@ -148,6 +162,7 @@ def test_the_page_in_a_real_browser_shows_the_map_finds_a_tag_and_lists_the_move
         with pytest.raises(urllib.error.HTTPError) as refused_api:
             urllib.request.urlopen(guarded_url + "/api/tags", timeout=5)
         assert refused_api.value.code == 401
+        refused_api.value.close()
     finally:
         for server in (proc, guarded):
             server.terminate()

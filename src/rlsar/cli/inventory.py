@@ -22,13 +22,13 @@ def inventory_list(db_path: str | None) -> None:
     from rlsar.inventory import Inventory
 
     inv = Inventory(db_path, readonly=True)
-    click.echo(f"{'EPC':<26}{'x':>7}{'y':>7}{'z':>7}  {'moved':<6}converged at")
+    click.echo(f"{'EPC':<26}{'x':>7}{'y':>7}{'z':>7}  {'moved':<6}{'converged at':<21}store / track")
     for t in inv.tags():
         pos = ["-" if v is None else f"{v:.2f}" for v in (t.x, t.y, t.z)]
         when = "-" if t.converged_at is None else time.strftime(
             "%Y-%m-%d %H:%M:%S", time.localtime(t.converged_at))
         click.echo(f"{t.epc:<26}{pos[0]:>7}{pos[1]:>7}{pos[2]:>7}  "
-                   f"{'MOVED' if t.moved else '':<6}{when}")
+                   f"{'MOVED' if t.moved else '':<6}{when:<21}{t.site or '-'} / {t.track or '-'}")
     inv.close()
 
 
