@@ -112,6 +112,7 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     import numpy as np
 
     from rlsar.experiments.episode import Episode, load_scene
+    from rlsar.planning.base import SessionAwarePlanner
     from rlsar.planning.registry import make_planner
     from rlsar.session import Session
     from rlsar.sim.scene import settings_on_a_real_track
@@ -125,6 +126,10 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     if scene is not None:  # the configuration bounds the real track, whatever the scene says
         settings = settings_on_a_real_track(settings, scene)
     chosen = make_planner(planner)
+    if isinstance(chosen, SessionAwarePlanner):
+        raise click.BadParameter(f"{planner}: knows the scene and the reader's randomness, so it runs "
+                                 f"in the simulator only (rlsar simulate, rlsar evaluate)",
+                                 param_hint="--planner")
     target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
     closers = []
     if edge_url is not None:

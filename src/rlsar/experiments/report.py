@@ -16,21 +16,31 @@ from rlsar.records import atomic_path
 
 
 def table(data: Evaluation) -> str:
-    """The per-planner table in Markdown."""
+    """The per-planner table in Markdown; with the hindsight bound, each distance as a ratio to it."""
+    by = data.by_planner()
+    bound = by.get("hindsight")
+    bound_m = summary(bound)["mean_distance_m"] if bound else None
     head = ("| planner | rounds | mean 3D error [m] | median [m] | p90 [m] | mean distance [m] "
             "| p90 distance [m] | every tag converged | tags converged (mean) | thesis distance [m] |")
-    lines = [head, "|" + "---|" * 10]
-    for planner, rounds in data.by_planner().items():
+    cols = 10
+    if bound_m:
+        head += " ÷ hindsight |"
+        cols += 1
+    lines = [head, "|" + "---|" * cols]
+    for planner, rounds in by.items():
         if not rounds:
             continue
         s = summary(rounds)
         thesis = THESIS_DISTANCE_M.get(planner)
-        lines.append(
+        line = (
             f"| {planner} | {s['rounds']} | {s['mean_error_m']:.3f} | {s['median_error_m']:.3f} "
             f"| {s['p90_error_m']:.3f} | {s['mean_distance_m']:.2f} | {s['p90_distance_m']:.2f} "
             f"| {100 * s['all_converged_share']:.0f} % | {s['converged_tags_mean']:.1f} "
             f"| {'' if thesis is None else f'{thesis:.2f}'} |"
         )
+        if bound_m:
+            line += f" {s['mean_distance_m'] / bound_m:.2f} |"
+        lines.append(line)
     return "\n".join(lines)
 
 

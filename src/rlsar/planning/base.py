@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -42,3 +42,11 @@ class Planner(Protocol):
 
     def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
         """The next antenna position (x, y) [m], inside the track bounds."""
+
+
+@runtime_checkable
+class SessionAwarePlanner(Protocol):
+    """A planner that must see the simulated session itself (the hindsight bound)."""
+
+    def attach(self, session: Any) -> None:
+        """The session it plans for; refuses any but a simulated one."""

@@ -23,7 +23,14 @@ def _ppo(path: str | None = None) -> Planner:
     return PPOPlanner(path)
 
 
+def _hindsight() -> Planner:
+    from rlsar.planning.hindsight import HindsightPlanner
+
+    return HindsightPlanner()
+
+
 _FACTORIES["ppo"] = _ppo
+_FACTORIES["hindsight"] = _hindsight
 
 
 def planner_names() -> list[str]:

@@ -1,0 +1,158 @@
+"""The hindsight planner: the yardstick of evaluation, not a planner for a real track.
+
+It knows the scene and replays the round's reader randomness: every future
+it considers is the session itself, copied with its simulated reader's random
+state, scanned to a candidate setpoint. From the state after τ_init it
+searches the setpoint sequence that localizes every target (eq. 3.13) with the
+least travel: a beam search over a grid of setpoints that covers the track's
+border and interior, bounded from above by replays of the other planners on
+the same round (the same reader draws and planner seed), so it never flies
+further than the best of them. Each planner's distance divided by this one's
+says how far it is from the best it could have done. Refused outside the
+simulator.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rlsar.config import Settings
+from rlsar.errors import RlsarError
+from rlsar.planning.base import PlannerState
+
+BEAM_WIDTH = 2  # partial sequences kept after each step
+GRID = (5, 4)  # candidate setpoints: this many across x and y, border included
+RIVALS = ("greedy", "spiral", "random", "ppo")  # replayed on the same round, to bound the search
+
+
+@dataclass
+class _Plan:
+    setpoints: list[tuple[float, float]] = field(default_factory=list)
+    distance_m: float = math.inf
+    converged: int = -1
+    complete: bool = False
+    source: str = "search"
+
+    def better_than(self, other: _Plan) -> bool:
+        if self.complete != other.complete:
+            return self.complete
+        if self.converged != other.converged:
+            return self.converged > other.converged
+        return self.distance_m < other.distance_m
+
+
+def _fork(session: Any) -> Any:
+    """A copy of the session, reader randomness included, that tells no listener and keeps no log."""
+    listeners, events = session.listeners, session.events
+    session.listeners, session.events = [], []
+    try:
+        twin = copy.deepcopy(session)
+    finally:
+        session.listeners, session.events = listeners, events
+    twin.keep_events = False
+    return twin
+
+
+def _candidates(settings: Settings) -> list[tuple[float, float]]:
+    (x0, x1), (y0, y1) = settings.track.x, settings.track.y
+    return [(float(x), float(y)) for x in np.linspace(x0, x1, GRID[0]) for y in np.linspace(y0, y1, GRID[1])]
+
+
+class HindsightPlanner:
+    """The hindsight bound (``--planner hindsight``, evaluation only)."""
+
+    name = "hindsight"
+
+    def __init__(self) -> None:
+        self._session: Any = None
+        self._plan: list[tuple[float, float]] | None = None
+        self._rng: np.random.Generator | None = None
+        self.source = ""  # which search or rival gave the plan flown
+
+    def attach(self, session: Any) -> None:
+        """The simulated session to search from (given by the simulator's episode runner)."""
+        from rlsar.sim.scanner import SimScanner
+
+        if not isinstance(session.scanner, SimScanner):
+            raise RlsarError("the hindsight planner knows the scene and the reader's randomness: "
+                             "it runs in the simulator only (rlsar simulate, rlsar evaluate)")
+        self._session = session
+
+    def reset(self, settings: Settings, *, rng: np.random.Generator) -> None:
+        """Keep a copy of the round's planner randomness for the rivals' replays."""
+        self._rng = copy.deepcopy(rng)
+        self._plan = None
+
+    def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
+        """The next setpoint of the best sequence found from the state after τ_init."""
+        if self._session is None:
+            raise RlsarError("the hindsight planner runs in the simulator only (rlsar simulate, "
+                             "rlsar evaluate): it needs the simulated session")
+        if self._plan is None:
+            best = self._search()
+            self._plan, self.source = list(best.setpoints), best.source
+        if not self._plan:  # the search ran out of steps: stay where we are
+            return state.antenna
+        return self._plan.pop(0)
+
+    def _search(self) -> _Plan:
+        root = _fork(self._session)
+        best = _Plan()
+        for plan in self._rivals(root):
+            if plan.better_than(best):
+                best = plan
+        candidates = _candidates(root.settings)
+        beam: list[tuple[Any, list[tuple[float, float]]]] = [(root, [])]
+        while beam:
+            children = []
+            for session, seq in beam:
+                here = session.scanner.position
+                for c in candidates:
+                    step = math.dist(here, c)
+                    if step < 1e-6 or (best.complete and session.distance_m + step >= best.distance_m):
+                        continue  # nowhere to go, or it cannot beat the best complete sequence
+                    child = _fork(session)
+                    child.advance(c)
+                    plan = _Plan(seq + [c], child.distance_m, sum(e.converged for e in child.estimates),
+                                 child.all_converged)
+                    if plan.better_than(best):
+                        best = plan
+                    if not child.done:
+                        children.append((child, plan))
+            children.sort(key=lambda cp: (-cp[1].converged, cp[1].distance_m))
+            beam, seen = [], set()
+            for child, plan in children:
+                key = (round(plan.setpoints[-1][0], 3), round(plan.setpoints[-1][1], 3), plan.converged)
+                if key in seen:
+                    continue
+                seen.add(key)
+                beam.append((child, plan.setpoints))
+                if len(beam) == BEAM_WIDTH:
+                    break
+        return best
+
+    def _rivals(self, root: Any) -> list[_Plan]:
+        """Each rival planner flown from the same state with the same randomness."""
+        from rlsar.planning.registry import make_planner
+
+        plans = []
+        for name in RIVALS:
+            try:
+                planner = make_planner(name)
+            except (RlsarError, ImportError):
+                continue  # e.g. the PPO policy needs the rl extra
+            session = _fork(root)
+            planner.reset(session.settings, rng=copy.deepcopy(self._rng))
+            seq = []
+            while not session.done:
+                setpoint = planner.next_setpoint(session.state())
+                seq.append(setpoint)
+                session.advance(setpoint)
+            plans.append(_Plan(seq, session.distance_m, sum(e.converged for e in session.estimates),
+                               session.all_converged, f"rival {name}"))
+        return plans
