@@ -66,10 +66,12 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--workers", type=click.IntRange(min=1), help="processes (default: every core)")
+@click.option("--ray", "ray_address", help="run the rounds on a Ray cluster: auto, or HOST:PORT "
+                                           "(extra: ray)")
 @click.option("--out", required=True, type=click.Path(path_type=Path),
               help="folder for results.json, report.md and the figures")
 def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: int,
-             config_path: str, workers: int | None, out: Path) -> None:
+             config_path: str, workers: int | None, ray_address: str | None, out: Path) -> None:
     """Evaluate planners over many simulated rounds (thesis chapters 5 and 6)."""
     from rlsar.experiments.episode import load_scene
     from rlsar.experiments.evaluate import evaluate as run_evaluation
@@ -90,7 +92,7 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
             bar.update(done - bar.pos)
 
         data = run_evaluation(scene, settings, names, rounds, seed, out, max_steps=max_steps,
-                              workers=workers, progress=progress)
+                              workers=workers, progress=progress, ray_address=ray_address)
     click.echo(table(data))
     click.echo()
     click.echo(coverage_table(data))

@@ -117,11 +117,14 @@ def evaluate(
     max_steps: int = DEFAULT_MAX_STEPS,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    ray_address: str | None = None,
 ) -> Evaluation:
     """Run every round, write ``results.json``, ``report.md`` and the figures into ``out``.
 
     ``scene`` is one scene for every round, or one scene per round (round i
-    of every planner runs on scene i).
+    of every planner runs on scene i). Rounds run in a local process pool, or
+    as tasks on a Ray cluster (``ray_address`` as ``ray.init`` takes it);
+    every round is fixed by its seed, so both give the same results.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -131,7 +134,12 @@ def evaluate(
         raise ValueError(f"{rounds} rounds need {rounds} scenes, got {len(scenes)}")
     workers = workers or os.cpu_count() or 1
     results: list[RoundResult] = []
-    if workers == 1:
+    if ray_address is not None:
+        from rlsar.workers import ray_map
+
+        jobs = [(s, scenes[s.index], settings, max_steps) for s in specs]
+        results = ray_map(_run_round_args, jobs, ray_address, progress=progress)
+    elif workers == 1:
         for i, spec in enumerate(specs):
             results.append(run_round(spec, scenes[spec.index], settings, max_steps))
             if progress:
