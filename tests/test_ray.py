@@ -72,3 +72,16 @@ def test_an_address_without_a_cluster_is_one_line(tmp_path):
     assert done.returncode == 2
     last = done.stderr.strip().splitlines()[-1]
     assert last.startswith("rlsar: error: --ray 127.0.0.1:") and "no Ray cluster there" in last
+
+
+@pytest.mark.slow  # two tiny trainings on the cluster
+def test_train_seeds_through_ray_gives_the_local_pick(ray_head, tmp_path):
+    args = ["train", "--seeds", "2", "--timesteps", "128", "--envs", "1", "--scene-pool", "2",
+            "--max-steps", "2", "--held-out-rounds", "2"]
+    assert main([*args, "--out", str(tmp_path / "local")]) == 0
+    assert main([*args, "--ray", ray_head, "--out", str(tmp_path / "ray")]) == 0
+    local = json.loads((tmp_path / "local" / "policy.json").read_text())["selection"]
+    remote = json.loads((tmp_path / "ray" / "policy.json").read_text())["selection"]
+    assert remote == local
+    for seed in (0, 1):
+        assert (tmp_path / "ray" / f"seed-{seed}" / "policy.zip").stat().st_size > 10_000

@@ -164,8 +164,15 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
 @click.option("--scene-pool", default=DEFAULT_SCENE_POOL, show_default=True, type=click.IntRange(min=0),
               help="drawn scenes kept with their tau_init scan, per worker (0: scan every episode)")
 @click.option("--config", "config_path", default="calibrated", show_default=True)
+@click.option("--seeds", default=1, show_default=True, type=click.IntRange(min=1),
+              help="train this many seeds (seed, seed+1, …) and keep the best on held-out scenes")
+@click.option("--held-out-rounds", default=10, show_default=True, type=click.IntRange(min=1),
+              help="held-out random scenes each seed's policy is judged on (with --seeds)")
+@click.option("--ray", "ray_address", help="train the seeds and fly the held-out rounds on a Ray "
+                                           "cluster: auto, or HOST:PORT (extra: ray)")
 def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: str | None,
-          max_steps: int, scene_pool: int, config_path: str) -> None:
+          max_steps: int, scene_pool: int, config_path: str, seeds: int, held_out_rounds: int,
+          ray_address: str | None) -> None:
     """Train the PPO trajectory planner in the simulator (thesis §3.3)."""
     import os
 
@@ -174,6 +181,11 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
 
     settings = load_settings(config_path)
     scene = load_scene(scene_path) if scene_path else None
+    if seeds > 1 or ray_address is not None:
+        _train_seeds(out, list(range(seed, seed + seeds)), settings, held_out_rounds, ray_address,
+                     timesteps=timesteps, envs=envs or os.cpu_count() or 1, scene=scene,
+                     max_steps=max_steps, scene_pool=scene_pool)
+        return
     with click.progressbar(length=timesteps, label="interactions", file=sys.stderr) as bar:
         def progress(done: int, total: int) -> None:
             bar.update(min(done, total) - bar.pos)
@@ -182,3 +194,28 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
                             scene=scene, settings=settings, max_steps=max_steps,
                             scene_pool=scene_pool, progress=progress)
     click.echo(f"wrote {path}, {out}/policy.json and {out}/learning_curve.png", err=True)
+
+
+def _train_seeds(out: Path, seeds: list[int], settings, held_out_rounds: int,
+                 ray_address: str | None, **kwargs) -> None:
+    """``train --seeds K``: every seed, the held-out figures of each, and the pick."""
+    from rlsar.experiments.selection import MIN_ALL_CONVERGED, select, train_seeds
+
+    with click.progressbar(length=len(seeds), label="seeds trained", file=sys.stderr) as bar:
+        def progress(done: int, total: int) -> None:
+            bar.update(done - bar.pos)
+
+        train_seeds(out, seeds, ray_address=ray_address, progress=progress, settings=settings,
+                    **kwargs)
+    winner, figures = select(out, seeds, settings, rounds=held_out_rounds,
+                             max_steps=kwargs["max_steps"], ray_address=ray_address)
+    click.echo(f"{'seed':>5}{'mean distance [m]':>19}{'every tag converged':>21}{'tags converged':>16}"
+               f"{'mean error [m]':>16}")
+    for f in figures:
+        click.echo(f"{f.seed:>5}{f.mean_distance_m:>19.2f}{100 * f.all_converged_share:>20.0f}%"
+                   f"{f.converged_tags_mean:>16.1f}{f.mean_error_m:>16.3f}")
+    reached = winner.all_converged_share >= MIN_ALL_CONVERGED
+    click.echo(f"picked seed {winner.seed}" + ("" if reached else
+               f" (no seed reached {MIN_ALL_CONVERGED:.0%} all-converged: the most converged)") +
+               f"; wrote {out}/policy.zip and policy.json, every seed in {out}/seed-N/", err=True)
+

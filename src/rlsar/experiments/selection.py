@@ -1,0 +1,117 @@
+"""Several training seeds, one honest pick: ``rlsar train --seeds K``.
+
+Two trainings of the same command can differ by metres of travel, so one seed
+decides nothing. K policies are trained (seeds ``seed … seed + K − 1``, in
+turn here or as tasks on a Ray cluster), each is flown on held-out random
+scenes that no training episode saw (the evaluation scene stream, from
+``HELD_OUT_SEED``), and the winner is the one with the least mean distance
+among those that localize every tag in at least ``MIN_ALL_CONVERGED`` of the
+rounds (when none does: the most rounds all-converged, then the least
+distance). Every seed's figures are reported and kept in the winner's
+``policy.json``, so the spread is visible.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from rlsar.config import DEFAULT_MAX_STEPS, Settings
+from rlsar.experiments.evaluate import evaluate
+from rlsar.experiments.results import summary
+from rlsar.sim.scene import evaluation_scenes
+
+HELD_OUT_SEED = 50_000  # first seed of the held-out scenes (their own random stream)
+MIN_ALL_CONVERGED = 0.95  # share of rounds with every tag converged a pick must reach
+POLICY_FILES = ("policy.zip", "policy.json", "learning_curve.png")
+
+
+@dataclass(frozen=True)
+class SeedFigures:
+    """One trained seed on the held-out scenes."""
+
+    seed: int
+    mean_distance_m: float
+    all_converged_share: float
+    mean_error_m: float
+    converged_tags_mean: float
+
+
+def _train_job(job: tuple[int, dict[str, Any]]) -> dict[str, bytes]:
+    """Train one seed in a scratch folder and return its files (a Ray task may run anywhere)."""
+    import tempfile
+
+    from rlsar.planning.ppo import train
+
+    seed, kwargs = job
+    with tempfile.TemporaryDirectory(prefix=f"rlsar-seed-{seed}-") as scratch:
+        train(scratch, seed=seed, **kwargs)
+        return {name: (Path(scratch) / name).read_bytes() for name in POLICY_FILES
+                if (Path(scratch) / name).exists()}
+
+
+def train_seeds(out: Path, seeds: Sequence[int], *, ray_address: str | None = None,
+                progress: Callable[[int, int], None] | None = None, **train_kwargs: Any) -> list[Path]:
+    """Train every seed into ``out/seed-N/``; returns the policy paths."""
+    jobs = [(s, train_kwargs) for s in seeds]
+    if ray_address is not None:
+        from rlsar.workers import ray_map
+
+        files = ray_map(_train_job, jobs, ray_address, progress=progress,
+                        num_cpus=float(train_kwargs.get("envs", 1)))
+    else:
+        files = []
+        for i, job in enumerate(jobs):
+            files.append(_train_job(job))
+            if progress:
+                progress(i + 1, len(jobs))
+    paths = []
+    for seed, content in zip(seeds, files, strict=True):
+        folder = out / f"seed-{seed}"
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, data in content.items():
+            (folder / name).write_bytes(data)
+        paths.append(folder / "policy.zip")
+    return paths
+
+
+def pick(figures: Sequence[SeedFigures]) -> SeedFigures:
+    """The least mean distance among seeds at ≥ MIN_ALL_CONVERGED; else the most converged."""
+    eligible = [f for f in figures if f.all_converged_share >= MIN_ALL_CONVERGED]
+    if eligible:
+        return min(eligible, key=lambda f: (f.mean_distance_m, f.seed))
+    return min(figures, key=lambda f: (-f.all_converged_share, f.mean_distance_m, f.seed))
+
+
+def select(out: Path, seeds: Sequence[int], settings: Settings, *, rounds: int,
+           max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
+           ray_address: str | None = None) -> tuple[SeedFigures, list[SeedFigures]]:
+    """Fly every seed's policy on held-out scenes, pick one, and ship it into ``out``."""
+    scenes = evaluation_scenes(rounds, HELD_OUT_SEED)
+    names = {f"ppo:{out / f'seed-{s}' / 'policy.zip'}": s for s in seeds}
+    data = evaluate(scenes, settings, list(names), rounds, HELD_OUT_SEED, out / "held-out",
+                    max_steps=max_steps, workers=workers, ray_address=ray_address)
+    figures = []
+    for name, rounds_of in data.by_planner().items():
+        s = summary(rounds_of)
+        figures.append(SeedFigures(names[name], s["mean_distance_m"], s["all_converged_share"],
+                                   s["mean_error_m"], s["converged_tags_mean"]))
+    figures.sort(key=lambda f: f.seed)
+    winner = pick(figures)
+    for name in POLICY_FILES:
+        source = out / f"seed-{winner.seed}" / name
+        if source.exists():
+            shutil.copyfile(source, out / name)
+    meta = json.loads((out / "policy.json").read_text())
+    meta["selection"] = {
+        "seed": winner.seed, "rule": f"least mean distance at >= {MIN_ALL_CONVERGED:.0%} all-converged "
+                                     f"on held-out scenes",
+        "held_out": {"scenes": "random", "first_seed": HELD_OUT_SEED, "rounds": rounds,
+                     "max_steps": max_steps},
+        "seeds": [asdict(f) for f in figures]}
+    (out / "policy.json").write_text(json.dumps(meta, indent=2) + "\n")
+    return winner, figures
