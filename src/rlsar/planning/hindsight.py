@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -68,7 +69,8 @@ class HindsightPlanner:
 
     name = "hindsight"
 
-    def __init__(self) -> None:
+    def __init__(self, make_planner: Callable[[str], Any]) -> None:
+        self._make_planner = make_planner  # the registry's, for the rivals (it imports this module)
         self._session: Any = None
         self._plan: list[tuple[float, float]] | None = None
         self._rng: np.random.Generator | None = None
@@ -138,12 +140,10 @@ class HindsightPlanner:
 
     def _rivals(self, root: Any) -> list[_Plan]:
         """Each rival planner flown from the same state with the same randomness."""
-        from rlsar.planning.registry import make_planner
-
         plans = []
         for name in RIVALS:
             try:
-                planner = make_planner(name)
+                planner = self._make_planner(name)
             except (RlsarError, ImportError):
                 continue  # e.g. the PPO policy needs the rl extra
             session = _fork(root)

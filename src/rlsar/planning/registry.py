@@ -26,7 +26,7 @@ def _ppo(path: str | None = None) -> Planner:
 def _hindsight() -> Planner:
     from rlsar.planning.hindsight import HindsightPlanner
 
-    return HindsightPlanner()
+    return HindsightPlanner(make_planner)
 
 
 _FACTORIES["ppo"] = _ppo
