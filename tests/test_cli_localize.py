@@ -93,12 +93,14 @@ def test_a_ten_thousand_character_epc_is_refused_before_it_costs_memory(logs):
     rows[1000] = "1000," + "F" * 10_000 + ",-50,1,9e8"
     m = _bad(logs, "hostile.csv", "\n".join(rows) + "\n")
     proc = subprocess.run([sys.executable, "-c",
-                           "import resource, sys; from rlsar.cli import main; rc = main(sys.argv[1:]); "
-                           "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(rc)",
+                           "import sys; from rlsar.cli import main; rc = main(sys.argv[1:]); "
+                           "print(next(line.split()[1] for line in open('/proc/self/status') "
+                           "if line.startswith('VmHWM'))); sys.exit(rc)",
                            "localize", "-m", str(m), "-f", str(logs / "feedback.csv"), "--no-db",
                            "--json", str(logs / "o.json")], capture_output=True, text=True)
     assert proc.returncode == 2 and "row 1000 (line 1001): epc has 10000 characters" in proc.stderr
-    # [KiB] the child's own peak resident size; a fixed-width copy would take 50,000 x 40 kB = 2 GB
+    # [KiB] the child's own peak resident size (VmHWM: since its exec; ru_maxrss would keep the
+    # forking parent's peak); a fixed-width copy would take 50,000 x 40 kB = 2 GB
     assert int(proc.stdout.strip()) < 1_000_000
 
 

@@ -111,7 +111,7 @@ class HindsightPlanner:
         candidates = _candidates(root.settings)
         beam: list[tuple[Any, list[tuple[float, float]]]] = [(root, [])]
         while beam:
-            children = []
+            kept: list[tuple[tuple[int, float], Any, _Plan]] = []  # the next beam, built as it goes
             for session, seq in beam:
                 here = session.scanner.position
                 for c in candidates:
@@ -124,18 +124,20 @@ class HindsightPlanner:
                                  child.all_converged)
                     if plan.better_than(best):
                         best = plan
-                    if not child.done:
-                        children.append((child, plan))
-            children.sort(key=lambda cp: (-cp[1].converged, cp[1].distance_m))
-            beam, seen = [], set()
-            for child, plan in children:
-                key = (round(plan.setpoints[-1][0], 3), round(plan.setpoints[-1][1], 3), plan.converged)
-                if key in seen:
-                    continue
-                seen.add(key)
-                beam.append((child, plan.setpoints))
-                if len(beam) == BEAM_WIDTH:
-                    break
+                    if child.done:
+                        continue
+                    key = (-plan.converged, plan.distance_m)
+                    place = (round(c[0], 3), round(c[1], 3), plan.converged)
+                    twin = [i for i, (_, _, p) in enumerate(kept) if (round(p.setpoints[-1][0], 3),
+                            round(p.setpoints[-1][1], 3), p.converged) == place]
+                    if twin and kept[twin[0]][0] <= key:
+                        continue  # the same place with the same tags done, no shorter: one is enough
+                    if twin:
+                        del kept[twin[0]]
+                    kept.append((key, child, plan))
+                    kept.sort(key=lambda item: item[0])
+                    del kept[BEAM_WIDTH:]  # a session copy is tens of MB: keep only the beam alive
+            beam = [(child, plan.setpoints) for _, child, plan in kept]
         return best
 
     def _rivals(self, root: Any) -> list[_Plan]:
