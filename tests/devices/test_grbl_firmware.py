@@ -85,11 +85,11 @@ def board(rig):
     return rig.url
 
 
-def _configure(url, *settings):
-    """Write settings the way an integrator does once, then let the caller reconnect."""
+def _configure(url, *lines):
+    """Lines an integrator types once at a terminal after a reset (the driver's checks bypassed)."""
     track = GrblTrack(url, SMALL)
-    track.connect()
-    for line in settings:
+    track.reset()
+    for line in lines:
         track.command(line)
     track.close()
 
@@ -337,15 +337,6 @@ def _outcome(url, config=SMALL, then=None):
         track.close()
 
 
-def _by_hand(url, *lines):
-    """Lines an integrator types at a terminal after a reset; the driver's checks are bypassed."""
-    track = GrblTrack(url, SMALL)
-    track.reset()
-    for line in lines:
-        track.command(line)
-    track.close()
-
-
 @pytest.mark.slow  # five short scenarios on each board
 def test_the_emulator_agrees_with_the_firmware(either):
     def asleep_then_reconnect(track):
@@ -353,14 +344,14 @@ def test_the_emulator_agrees_with_the_firmware(either):
         track.connect()
 
     seen = {}
-    _by_hand(either.url, "$10=0", "G10 L2 P1 X7 Y3")  # work positions, a G54 offset
+    _configure(either.url, "$10=0", "G10 L2 P1 X7 Y3")  # work positions, a G54 offset
     seen["offset"] = _outcome(either.power_cycle())
-    _by_hand(either.url, "$10=1", "$13=1")
+    _configure(either.url, "$10=1", "$13=1")
     seen["inches"] = _outcome(either.url)
-    _by_hand(either.url, "$13=0")
+    _configure(either.url, "$13=0")
     seen["check"] = _outcome(either.url, then=lambda t: t.command("$C"))
     seen["sleep"] = _outcome(either.url, then=asleep_then_reconnect)
-    _by_hand(either.url, "$X", "$22=1")
+    _configure(either.url, "$X", "$22=1")
     seen["homing"] = _outcome(either.power_cycle(),
                               TrackConfig(SMALL.x, SMALL.y, 2.4, 400.0, machine_origin=(-0.1, -0.1)))
     assert seen == {
@@ -386,7 +377,7 @@ def test_doctor_on_the_firmware_passes_a_good_board_and_names_inches(board, tmp_
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "grbl 1.1h" in out and "state Idle" in out and "rig ready" in out
-    _by_hand(board, "$13=1")
+    _configure(board, "$13=1")
     assert main(args) == 2
     captured = capsys.readouterr()
     assert "PROBLEM  grbl reports positions in inches ($13=1)" in captured.out

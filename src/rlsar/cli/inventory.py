@@ -77,14 +77,15 @@ def inventory_export(csv_out: str, db_path: str | None) -> None:
 def inventory_serve(db_path: str | None, bind: str, token_file: Path | None) -> None:
     """A read-only web map of the inventory, with a JSON API under /api/."""
     from rlsar.inventory import Inventory
-    from rlsar.inventory.web import is_loopback, read_token, serve
+    from rlsar.inventory.web import read_token, serve
+    from rlsar.netaddr import is_loopback_host
 
     host, _, port_text = bind.rpartition(":")
     host = host.strip("[]")
     if not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
         raise click.BadParameter(f"{bind!r}: expected HOST:PORT", param_hint="--bind")
     token = read_token(token_file) if token_file is not None else None
-    if token is None and not is_loopback(host):
+    if token is None and not is_loopback_host(host):
         raise click.BadParameter(f"{host}: serving beyond loopback needs --token-file",
                                  param_hint="--bind")
     inv = Inventory(db_path, readonly=True)

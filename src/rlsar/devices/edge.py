@@ -18,7 +18,6 @@ message names authentication as a likely cause.
 
 from __future__ import annotations
 
-import ipaddress
 import json
 import os
 import queue
@@ -40,6 +39,7 @@ from rlsar.devices.protocol import (
     split_frames,
 )
 from rlsar.errors import ConfigError, LinkError, RlsarError
+from rlsar.netaddr import is_loopback_host
 from rlsar.records import LogAppender, Move, Reads, ScanLog, trajectory_to_list
 from rlsar.scanner import LiveScanner
 
@@ -58,13 +58,7 @@ def _zmq() -> Any:
 
 def is_loopback(endpoint: str) -> bool:
     """Whether a ``tcp://host:port`` endpoint is on the loopback interface."""
-    host = urlparse(endpoint).hostname or ""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+    return is_loopback_host(urlparse(endpoint).hostname or "")
 
 
 KEY_FILES = ("server.key", "server.key_secret", "client.key", "client.key_secret")

@@ -12,7 +12,6 @@ cookie for the page's own requests), and one without it gets 401.
 from __future__ import annotations
 
 import hmac
-import ipaddress
 import json
 import threading
 from pathlib import Path
@@ -20,19 +19,10 @@ from typing import Any
 
 from rlsar.errors import InputDataError
 from rlsar.inventory.store import Inventory, TagRecord
+from rlsar.netaddr import is_loopback_host
 
 PAGE = Path(__file__).with_name("map.html")
 COOKIE = "rlsar_token"
-
-
-def is_loopback(host: str) -> bool:
-    """Whether a bind address only this machine can reach."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def read_token(path: Path) -> str:
@@ -136,7 +126,7 @@ def create_app(inventory: Inventory, *, token: str | None = None):
 
 def serve(inventory: Inventory, host: str, port: int, *, token: str | None) -> None:
     """Serve the map until interrupted; beyond loopback a token is required."""
-    if not is_loopback(host) and token is None:
+    if not is_loopback_host(host) and token is None:
         raise InputDataError(f"--bind {host}: serving beyond loopback needs --token-file")
     try:
         import uvicorn
