@@ -82,7 +82,7 @@ def check_track(track: GrblTrack, report: Report) -> bool:
     except RlsarError as exc:
         report.problem(str(exc))
         return False
-    wco = track._wco or (0.0, 0.0, 0.0)
+    wco = track.work_offset_mm
     report.ok(f"state Idle at track ({track.position_m[0]:.3f}, {track.position_m[1]:.3f}) m; work "
               f"offset G54+G92 = ({wco[0]:g}, {wco[1]:g}) mm (moves are G53: it changes nothing)")
     return True

@@ -176,6 +176,11 @@ class GrblTrack:
             return default
 
     @property
+    def work_offset_mm(self) -> tuple[float, float, float]:
+        """The work offset in force, G54 + G92 [mm] (moves are G53: it does not move the track)."""
+        return self._wco or (0.0, 0.0, 0.0)
+
+    @property
     def homing_enabled(self) -> bool:
         """``$22=1``: grbl has a homing cycle, starts locked in Alarm and soft limits may be on."""
         return self.settings.get("$22", "0") == "1"
