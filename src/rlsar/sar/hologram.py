@@ -106,11 +106,10 @@ def holograms_fast(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
     if groups.n_groups == 0:
         return np.zeros((0, points.shape[0]), dtype=np.complex128)
     pos = np.asarray(groups.positions, dtype=np.float64)
+    vox = np.asarray(points, dtype=np.float64)
     return _holograms_numba(
-        np.ascontiguousarray(points, dtype=np.float64),
-        np.ascontiguousarray(pos[:, 0]),
-        np.ascontiguousarray(pos[:, 1]),
-        np.ascontiguousarray(pos[:, 2]),
+        *(np.ascontiguousarray(vox[:, i]) for i in range(3)),
+        *(np.ascontiguousarray(pos[:, i]) for i in range(3)),
         np.ascontiguousarray(groups.phase_rad, dtype=np.float64),
         np.ascontiguousarray(groups.wavenumber, dtype=np.float64),
         np.ascontiguousarray(groups.weights(), dtype=np.float64),
@@ -188,37 +187,51 @@ _TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
 
 
-# The inner loop is written so that LLVM vectorises it: contiguous coordinate
-# columns, and a branch-free sine/cosine (Taylor series on a quarter of the
-# reduced angle, |u| <= pi/4, then two double-angle steps) instead of
-# math.sin/math.cos, which numba cannot vectorise. This is about 8x faster
-# than the libm calls and accurate to ~1e-11.
+# The kernel walks blocks of ``_VOXEL_BLOCK`` voxels (in parallel), and within a
+# block each read against every voxel: the innermost loop runs over contiguous
+# voxel coordinate columns, so LLVM vectorises it whatever the group's length
+# (a hopping reader's groups hold a handful of rows each), and a block's
+# accumulators stay in the L1 cache. The sine and cosine are branch-free
+# (Taylor series on a quarter of the reduced angle, |u| <= pi/4, then two
+# double-angle steps) instead of math.sin/math.cos, which numba cannot
+# vectorise: about 8x faster than the libm calls and accurate to ~1e-11.
+_VOXEL_BLOCK = 256
+
+
 @numba.njit(parallel=True, cache=True, fastmath=True)
-def _holograms_numba(points, px, py, pz, phase, wavenumber, weight, offsets):  # pragma: no cover - jitted
+def _holograms_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets):  # pragma: no cover - jitted
     n_groups = offsets.shape[0] - 1
-    n_vox = points.shape[0]
+    n_vox = vx.shape[0]
     out = np.empty((n_groups, n_vox), dtype=np.complex128)
-    for v in numba.prange(n_vox):
-        vx, vy, vz = points[v, 0], points[v, 1], points[v, 2]
+    n_blocks = (n_vox + _VOXEL_BLOCK - 1) // _VOXEL_BLOCK
+    for blk in numba.prange(n_blocks):
+        v0 = blk * _VOXEL_BLOCK
+        v1 = min(n_vox, v0 + _VOXEL_BLOCK)
+        bx, by, bz = vx[v0:v1], vy[v0:v1], vz[v0:v1]
+        re = np.empty(v1 - v0)
+        im = np.empty(v1 - v0)
         for g in range(n_groups):
-            a, b = offsets[g], offsets[g + 1]
-            re = 0.0
-            im = 0.0
-            for i in range(a, b):
-                dx = px[i] - vx
-                dy = py[i] - vy
-                dz = pz[i] - vz
-                t = wavenumber[i] * math.sqrt(dx * dx + dy * dy + dz * dz) - phase[i]
-                t = t - _TWO_PI * math.floor(t * _INV_TWO_PI + 0.5)
-                u = 0.25 * t
-                u2 = u * u
-                s = u * (1.0 + u2 * (-1.0 / 6 + u2 * (1.0 / 120 + u2 * (
-                    -1.0 / 5040 + u2 * (1.0 / 362880 + u2 * (-1.0 / 39916800))))))
-                c = 1.0 + u2 * (-0.5 + u2 * (1.0 / 24 + u2 * (-1.0 / 720 + u2 * (
-                    1.0 / 40320 + u2 * (-1.0 / 3628800 + u2 * (1.0 / 479001600))))))
-                s, c = 2.0 * s * c, c * c - s * s
-                s, c = 2.0 * s * c, c * c - s * s
-                re += weight[i] * c
-                im += weight[i] * s
-            out[g, v] = complex(re, im)
+            re[:] = 0.0
+            im[:] = 0.0
+            for i in range(offsets[g], offsets[g + 1]):
+                ax, ay, az = px[i], py[i], pz[i]
+                k, phi, w = wavenumber[i], phase[i], weight[i]
+                for v in range(v1 - v0):
+                    dx = ax - bx[v]
+                    dy = ay - by[v]
+                    dz = az - bz[v]
+                    t = k * math.sqrt(dx * dx + dy * dy + dz * dz) - phi
+                    t = t - _TWO_PI * math.floor(t * _INV_TWO_PI + 0.5)
+                    u = 0.25 * t
+                    u2 = u * u
+                    s = u * (1.0 + u2 * (-1.0 / 6 + u2 * (1.0 / 120 + u2 * (
+                        -1.0 / 5040 + u2 * (1.0 / 362880 + u2 * (-1.0 / 39916800))))))
+                    c = 1.0 + u2 * (-0.5 + u2 * (1.0 / 24 + u2 * (-1.0 / 720 + u2 * (
+                        1.0 / 40320 + u2 * (-1.0 / 3628800 + u2 * (1.0 / 479001600))))))
+                    s, c = 2.0 * s * c, c * c - s * s
+                    s, c = 2.0 * s * c, c * c - s * s
+                    re[v] += w * c
+                    im[v] += w * s
+            for v in range(v1 - v0):
+                out[g, v0 + v] = complex(re[v], im[v])
     return out

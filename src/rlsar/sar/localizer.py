@@ -97,6 +97,8 @@ class _Cluster:
     pending: list[np.ndarray] = field(default_factory=list)  # antenna rows not yet counted
     parts: list[CoherentGroups] = field(default_factory=list)  # reads, kept for refinement
     weight: float = 0.0
+    fine: np.ndarray | None = None  # S of eq. 3.8 on the refinement grid, over parts[:fine_parts]
+    fine_parts: int = 0
 
 
 @dataclass
@@ -106,6 +108,7 @@ class _TagState:
     antenna_parts: list[np.ndarray] = field(default_factory=list)
     open: dict[GroupKey, _Cluster] = field(default_factory=dict)
     refine_clusters: list[_Cluster] = field(default_factory=list)
+    fine_centre: tuple[float, ...] | None = None  # where the clusters' ``fine`` sums lie
     estimate: TagEstimate | None = None
     frozen: bool = False
 
@@ -177,6 +180,7 @@ class Localizer:
         sums = self._kernel(self.points, bin_reads(groups, self._bin_m))
         minimum = self.settings.sar.min_cluster_reads
         refine = self.settings.sar.refine
+        counted: list[_Cluster] = []
         for g, key in enumerate(groups.keys):
             a, b = int(groups.offsets[g]), int(groups.offsets[g + 1])
             cluster = state.open.get(key) if groups.continues[g] else None
@@ -192,15 +196,22 @@ class Localizer:
                 cluster.parts.append(groups.group(g))
             state.open[key] = cluster
             if cluster.n >= minimum:
-                likelihood = np.abs(cluster.total) / cluster.n  # eq. 3.8
-                cluster.weight = float(likelihood.max())
-                new = cluster.weight * likelihood
-                if cluster.contribution is not None:
-                    state.hologram -= cluster.contribution
-                state.hologram += new
-                cluster.contribution = new
-                state.antenna_parts.extend(cluster.pending)
-                cluster.pending = []
+                counted.append(cluster)
+        if not counted:
+            return
+        # eq. 3.8 for every cluster at once, then eq. 3.9: each weighted by its own maximum
+        likelihood = np.abs(np.stack([c.total for c in counted]))
+        likelihood /= np.array([c.n for c in counted], dtype=np.float64)[:, None]
+        weights = likelihood.max(axis=1)
+        likelihood *= weights[:, None]
+        state.hologram += likelihood.sum(axis=0)
+        for c, w, new in zip(counted, weights, likelihood, strict=True):
+            if c.contribution is not None:
+                state.hologram -= c.contribution
+            c.weight = float(w)
+            c.contribution = new
+            state.antenna_parts.extend(c.pending)
+            c.pending = []
 
     def _close_far_clusters(self, log: ScanLog) -> None:
         """Forget open clusters the antenna has left: no later read can continue them."""
@@ -262,7 +273,11 @@ class Localizer:
         return est
 
     def _refine(self, state: _TagState, centre: np.ndarray) -> np.ndarray:
-        """Sub-voxel peak: the weighted sum of eq. 3.9 on a finer grid around the argmax."""
+        """Sub-voxel peak: the weighted sum of eq. 3.9 on a finer grid around the argmax.
+
+        Each cluster keeps its complex sum on the fine grid; while the argmax
+        stays on the same voxel only the reads added since are summed.
+        """
         f = self.settings.sar.refine_factor
         g = self.settings.grid
         r = self.settings.region
@@ -275,9 +290,19 @@ class Localizer:
         counted = [c for c in state.refine_clusters if c.contribution is not None]
         if not counted:
             return centre
-        merged = CoherentGroups.concat(
-            [CoherentGroups.concat(c.parts).merged() for c in counted])
-        sums = self._kernel(fine, bin_reads(merged, self._bin_m))
-        likelihood = np.abs(sums) / merged.sizes[:, None]  # eq. 3.8 over each cluster's reads
+        key = tuple(float(v) for v in centre)
+        if state.fine_centre != key:
+            state.fine_centre = key
+            for c in state.refine_clusters:
+                c.fine, c.fine_parts = None, 0
+        behind = [c for c in counted if c.fine_parts < len(c.parts)]
+        if behind:
+            new = CoherentGroups.concat(
+                [CoherentGroups.concat(c.parts[c.fine_parts:]).merged() for c in behind])
+            sums = self._kernel(fine, bin_reads(new, self._bin_m))
+            for c, s in zip(behind, sums, strict=True):
+                c.fine = s if c.fine is None else c.fine + s
+                c.fine_parts = len(c.parts)
+        likelihood = np.stack([np.abs(c.fine) / c.n for c in counted])  # eq. 3.8
         weights = np.array([c.weight for c in counted])
         return fine[int(np.argmax(weights @ likelihood))]
