@@ -137,7 +137,7 @@ class Session:
     def state(self) -> PlannerState:
         """What the planner sees now."""
         return PlannerState(self.estimates, self.scanner.position, self.distance_m, self.steps,
-                            self.settings)
+                            self.settings, self.max_steps)
 
     def begin(self) -> StepEvent:
         """Scan τ_init and localize (thesis §3.2.1, footnote 2)."""

@@ -33,6 +33,7 @@ def test_observation_of_a_hand_built_state():
         0.0, -0.5, 0.0, 0.0, 1.0,          # padding: at the antenna, localized
         0.0, -0.5, 0.0, 0.0, 1.0,
         0.2, 0.0, -0.5,                    # s_total 36/180, antenna (1.5, 0.5)
+        0.75, 0.25, 0.85,                  # 3 of 4 open, 1 never located, 17 of 20 steps left
     ], dtype=np.float32)
     np.testing.assert_allclose(obs, expected, atol=1e-6)
     assert action_to_setpoint(np.array([-1.0, 1.0]), s) == (0.0, 2.0)
@@ -76,7 +77,7 @@ def test_registered_id_makes_the_env():
 
     env = gym.make("rlsar/Scan-v0", scene=TINY, max_steps=1)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (28,)
+    assert obs.shape == (31,)  # 5 tags × 5 + 6
     _, _, term, trunc, _ = env.step(np.zeros(2, dtype=np.float32))
     assert term or trunc
 

@@ -6,6 +6,7 @@ import pytest
 from rlsar.config import Settings
 from rlsar.errors import ConfigError
 from rlsar.experiments.episode import run_episode
+from rlsar.planning.observation import OBSERVATION_VERSION
 from rlsar.planning.registry import make_planner
 from rlsar.records import Scene, SceneTag
 
@@ -23,7 +24,7 @@ def test_a_2000_step_training_saves_a_policy_that_loads_and_acts(tmp_path):
     path = train(tmp_path, timesteps=2000, envs=1, seed=0, scene=TINY, settings=FAST,
                  max_steps=5, n_steps=256, eval_every=1000)
     meta = json.loads((tmp_path / "policy.json").read_text())
-    assert meta["observation_version"] == 1 and meta["timesteps"] == 2000
+    assert meta["observation_version"] == OBSERVATION_VERSION and meta["timesteps"] == 2000
     assert (tmp_path / "learning_curve.png").stat().st_size > 10_000
     planner = make_planner(f"ppo:{path}")
     ep = run_episode(TINY, FAST, f"ppo:{path}", seed=0, max_steps=3)
@@ -59,10 +60,34 @@ def test_the_shipped_policy_flies_the_store_scene_within_the_track():
     from rlsar.planning.ppo import SHIPPED_POLICY
 
     meta = json.loads(SHIPPED_POLICY.with_suffix(".json").read_text())
-    assert meta["observation_version"] == 1 and meta["timesteps"] == 150_000
+    assert meta["observation_version"] == OBSERVATION_VERSION
     ep = run_episode(load_scene("store"), Settings(), "ppo", seed=0, max_steps=2)
     assert ep.result.steps == 2
     for event in ep.result.events[1:]:
         x, y = event.path[-1]
         assert 0.0 <= x <= 3.0 and 0.0 <= y <= 2.0
         assert event.step_distance_m > 0.0
+
+
+def test_a_policy_of_an_older_layout_still_flies_and_an_unknown_one_is_refused(tmp_path):
+    import shutil
+
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    class V1(gym.Env):  # the thesis layout, 5N + 3 entries
+        observation_space = gym.spaces.Box(-1.0, 1.0, (28,), dtype=np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+
+    PPO("MlpPolicy", V1(), seed=0, device="cpu").save(tmp_path / "v1.zip")
+    (tmp_path / "v1.json").write_text(json.dumps({"observation_version": 1, "n_tags": 5}))
+    ep = run_episode(TINY, FAST, f"ppo:{tmp_path / 'v1.zip'}", seed=0, max_steps=2)
+    assert ep.result.steps == 2
+    shutil.copyfile(tmp_path / "v1.zip", tmp_path / "v9.zip")
+    (tmp_path / "v9.json").write_text(json.dumps({"observation_version": 9, "n_tags": 5}))
+    with pytest.raises(ConfigError, match="observation version 9 is not one this rlsar reads"):
+        make_planner(f"ppo:{tmp_path / 'v9.zip'}")
+    (tmp_path / "v2.json").write_text(json.dumps({"observation_version": 2, "n_tags": 5}))
+    shutil.copyfile(tmp_path / "v1.zip", tmp_path / "v2.zip")
+    with pytest.raises(ConfigError, match=r"takes \(28,\) observations, version 2 has 31"):
+        make_planner(f"ppo:{tmp_path / 'v2.zip'}")

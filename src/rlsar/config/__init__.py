@@ -23,10 +23,11 @@ from rlsar.config.sections import (
     Span,
     TrackConfig,
 )
+from rlsar.config.training import TrainConfig
 
 __all__ = [
     "BOUND_TOLERANCE_M", "DEFAULT_MAX_STEPS", "PACKAGED_CONFIGS", "SPEED_OF_LIGHT", "CameraConfig",
     "ConvergenceConfig", "GridConfig", "RadioConfig", "ReaderConfig", "RegionConfig", "SarConfig",
-    "Settings", "SimConfig", "SiteConfig", "Span", "TrackConfig", "load_settings", "settings_from_dict",
-    "settings_to_dict",
+    "Settings", "SimConfig", "SiteConfig", "Span", "TrackConfig", "TrainConfig", "load_settings",
+    "settings_from_dict", "settings_to_dict",
 ]

@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from rlsar.config.training import TrainConfig
 from rlsar.errors import ConfigError, TrackError
 
 Span = tuple[float, float]
@@ -313,6 +314,7 @@ class Settings:
     sim: SimConfig = field(default_factory=SimConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     site: SiteConfig = field(default_factory=SiteConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range or too costly."""

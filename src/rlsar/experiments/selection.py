@@ -4,11 +4,13 @@ Two trainings of the same command can differ by metres of travel, so one seed
 decides nothing. K policies are trained (seeds ``seed … seed + K − 1``, in
 turn here or as tasks on a Ray cluster), each is flown on held-out random
 scenes that no training episode saw (the evaluation scene stream, from
-``HELD_OUT_SEED``), and the winner is the one with the least mean distance
-among those that localize every tag in at least ``MIN_ALL_CONVERGED`` of the
-rounds (when none does: the most rounds all-converged, then the least
-distance). Every seed's figures are reported and kept in the winner's
-``policy.json``, so the spread is visible.
+``HELD_OUT_SEED``) in every world of ``[train] worlds`` (both simulator
+presets by default; a seed's figures are the means over the worlds), and
+the winner is the one with the least mean distance among those that
+localize every tag in at least ``MIN_ALL_CONVERGED`` of the rounds (when
+none does: the most rounds all-converged, then the least distance). Every
+seed's figures are reported and kept in the winner's ``policy.json``, so
+the spread is visible.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ class SeedFigures:
     all_converged_share: float
     mean_error_m: float
     converged_tags_mean: float
+    worlds: dict[str, dict[str, float]] | None = None  # the same figures in each world
 
 
 def _train_job(job: tuple[int, dict[str, Any]]) -> dict[str, bytes]:
@@ -91,15 +94,26 @@ def select(out: Path, seeds: Sequence[int], settings: Settings, *, rounds: int,
            max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
            ray_address: str | None = None) -> tuple[SeedFigures, list[SeedFigures]]:
     """Fly every seed's policy on held-out scenes, pick one, and ship it into ``out``."""
+    from rlsar.planning.worlds import TrainingWorlds
+
     scenes = evaluation_scenes(rounds, HELD_OUT_SEED)
     names = {f"ppo:{out / f'seed-{s}' / 'policy.zip'}": s for s in seeds}
-    data = evaluate(scenes, settings, list(names), rounds, HELD_OUT_SEED, out / "held-out",
-                    max_steps=max_steps, workers=workers, ray_address=ray_address)
+    worlds = TrainingWorlds(settings)
+    per_seed: dict[int, dict[str, dict[str, float]]] = {s: {} for s in seeds}
+    for world, world_settings in zip(worlds.names, worlds.bases, strict=True):
+        data = evaluate(scenes, world_settings, list(names), rounds, HELD_OUT_SEED,
+                        out / "held-out" / world, max_steps=max_steps, workers=workers,
+                        ray_address=ray_address)
+        for name, rounds_of in data.by_planner().items():
+            s = summary(rounds_of)
+            per_seed[names[name]][world] = {k: s[k] for k in (
+                "mean_distance_m", "all_converged_share", "mean_error_m", "converged_tags_mean")}
     figures = []
-    for name, rounds_of in data.by_planner().items():
-        s = summary(rounds_of)
-        figures.append(SeedFigures(names[name], s["mean_distance_m"], s["all_converged_share"],
-                                   s["mean_error_m"], s["converged_tags_mean"]))
+    for seed, by_world in per_seed.items():
+        mean = {k: sum(f[k] for f in by_world.values()) / len(by_world)
+                for k in next(iter(by_world.values()))}
+        figures.append(SeedFigures(seed, mean["mean_distance_m"], mean["all_converged_share"],
+                                   mean["mean_error_m"], mean["converged_tags_mean"], by_world))
     figures.sort(key=lambda f: f.seed)
     winner = pick(figures)
     for name in POLICY_FILES:
@@ -111,7 +125,7 @@ def select(out: Path, seeds: Sequence[int], settings: Settings, *, rounds: int,
         "seed": winner.seed, "rule": f"least mean distance at >= {MIN_ALL_CONVERGED:.0%} all-converged "
                                      f"on held-out scenes",
         "held_out": {"scenes": "random", "first_seed": HELD_OUT_SEED, "rounds": rounds,
-                     "max_steps": max_steps},
+                     "max_steps": max_steps, "worlds": list(worlds.names)},
         "seeds": [asdict(f) for f in figures]}
     (out / "policy.json").write_text(json.dumps(meta, indent=2) + "\n")
     return winner, figures

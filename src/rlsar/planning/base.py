@@ -7,7 +7,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from rlsar.config import Settings
+from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.sar.localizer import TagEstimate
 
 MIN_SCAN_M = 0.5  # [m] scans shorter than this are penalised (thesis eq. 3.16)
@@ -23,6 +23,7 @@ class PlannerState:
         distance_m: total distance travelled so far, τ_init included [m].
         step: planner steps taken so far (0 right after τ_init).
         settings: the session's settings (track bounds, convergence criteria).
+        max_steps: planner steps the session allows after τ_init.
     """
 
     estimates: tuple[TagEstimate, ...]
@@ -30,6 +31,7 @@ class PlannerState:
     distance_m: float
     step: int
     settings: Settings
+    max_steps: int = DEFAULT_MAX_STEPS
 
 
 class Planner(Protocol):

@@ -11,10 +11,17 @@ of the step's scan (so an episode's return carries −α × total distance) plus
 +``SUCCESS_REWARD`` (1) when every tag is localized (``terminated``) or
 ``LIMIT_PENALTY`` (−1) when the step limit is reached first (``truncated``).
 
+With ``worlds`` (:class:`~rlsar.planning.worlds.TrainingWorlds`) each drawn
+scene also draws its world: configuration, read rate, noise, hidden share
+and tag count from the ``[train]`` ranges.
+
 With ``scene_pool = K`` the episodes draw from K scenes of the generator
 whose τ_init scans are simulated once and kept: a reset then copies a kept
 session and gives its reader fresh randomness, instead of scanning τ_init
 (about a third of the cost of training) again. ``K = 0`` scans every episode.
+A slot's scene and τ_init come from its own seed, so keeping it is only a
+cache: the pool keeps sessions while they fit ``POOL_BYTES`` (a 50-tag
+hopping scene holds hundreds of MB) and scans the others again, identically.
 
 The simulated reader stops reporting a tag once it is localized: the
 session would only discard those reads (the tag is frozen), so they are
@@ -37,6 +44,7 @@ from rlsar.planning.observation import (
     build_observation,
     observation_size,
 )
+from rlsar.planning.worlds import TrainingWorlds
 from rlsar.records import Scene
 from rlsar.session import Session
 from rlsar.sim.scanner import SimScanner
@@ -46,6 +54,7 @@ ALPHA = 1.0 / 180.0  # thesis footnote 6
 BETA = 1.0
 SUCCESS_REWARD = 1.0
 LIMIT_PENALTY = -1.0
+POOL_BYTES = 768 * 2**20  # [B] arrays of the kept τ_init sessions, per environment
 
 
 def scan_penalty(length_m: float) -> float:
@@ -63,13 +72,16 @@ class ScanEnv(gym.Env):
         settings: run settings (default: the packaged ``calibrated`` configuration).
         max_steps: planner steps per episode.
         scene_pool: keep this many drawn scenes with their τ_init scanned (0: none).
+        worlds: draw every scene's world from these ranges (``n_tags``,
+            ``hidden_share`` and ``settings`` then give only the track).
     """
 
     metadata = {"render_modes": []}
 
     def __init__(self, scene: Scene | None = None, *, n_tags: int = 15,
                  hidden_share: float = 4 / 15, settings: Settings | None = None,
-                 max_steps: int = DEFAULT_MAX_STEPS, scene_pool: int = 0) -> None:
+                 max_steps: int = DEFAULT_MAX_STEPS, scene_pool: int = 0,
+                 worlds: TrainingWorlds | None = None) -> None:
         super().__init__()
         self.fixed_scene = scene
         self.n_tags = n_tags
@@ -79,7 +91,9 @@ class ScanEnv(gym.Env):
         if scene_pool < 0:
             raise ValueError(f"scene_pool must not be negative, got {scene_pool}")
         self.scene_pool = scene_pool
+        self.worlds = worlds
         self._pool: dict[int, Session] = {}
+        self._pool_bytes = 0
         self._pool_seed: int | None = None
         self.observation_space = gym.spaces.Box(-1.0, 1.0, (observation_size(N_TAGS),),
                                                 dtype=np.float32)
@@ -99,12 +113,15 @@ class ScanEnv(gym.Env):
             self.session = self._begin(rng)
         else:
             if self._pool_seed is None or seed is not None:
-                self._pool_seed, self._pool = int(rng.integers(2**63)), {}
+                self._pool_seed, self._pool, self._pool_bytes = int(rng.integers(2**63)), {}, 0
             slot = int(rng.integers(self.scene_pool))
             kept = self._pool.get(slot)
             if kept is None:
                 kept = self._begin(np.random.default_rng([self._pool_seed, slot]))
-                self._pool[slot] = kept
+                size = kept.localizer.nbytes()
+                if self._pool_bytes + size <= POOL_BYTES:
+                    self._pool[slot] = kept
+                    self._pool_bytes += size
             self.session = copy.deepcopy(kept)
             self.session.scanner.rng = np.random.default_rng(int(rng.integers(2**63)))
         self._stop_reporting_localized()
@@ -116,9 +133,12 @@ class ScanEnv(gym.Env):
         s.scanner.stop_reporting([e.epc for e in s.estimates if e.converged])
 
     def _begin(self, rng: np.random.Generator) -> Session:
-        scene = self.fixed_scene or random_scene(self.n_tags, rng=rng,
-                                                 hidden_share=self.hidden_share)
-        settings = settings_for_scene(self.base_settings, scene)
+        base, n_tags, hidden = self.base_settings, self.n_tags, self.hidden_share
+        if self.worlds is not None:
+            world = self.worlds.draw(rng)
+            base, n_tags, hidden = world.settings, world.n_tags, world.hidden_share
+        scene = self.fixed_scene or random_scene(n_tags, rng=rng, hidden_share=hidden)
+        settings = settings_for_scene(base, scene)
         scanner = SimScanner(scene, settings, rng=rng)
         session = Session(scanner, settings, targets=scene.epcs, max_steps=self.max_steps,
                           keep_events=False)
@@ -138,7 +158,8 @@ class ScanEnv(gym.Env):
             reward += SUCCESS_REWARD
         elif truncated:
             reward += LIMIT_PENALTY
-        info = {"distance_m": s.distance_m, "converged": event.converged}
+        info = {"distance_m": s.distance_m, "converged": event.converged,
+                "preset": s.settings.sim.preset}
         return self._obs(), float(reward), terminated, truncated, info
 
 

@@ -23,7 +23,13 @@ import numpy as np
 from rlsar.config import DEFAULT_MAX_STEPS, Settings, load_settings, settings_to_dict
 from rlsar.errors import ConfigError
 from rlsar.planning.base import PlannerState
-from rlsar.planning.observation import N_TAGS, OBSERVATION_VERSION, action_to_setpoint, build_observation
+from rlsar.planning.observation import (
+    N_TAGS,
+    OBSERVATION_SIZES,
+    OBSERVATION_VERSION,
+    action_to_setpoint,
+    build_observation,
+)
 from rlsar.records import Scene
 from rlsar.workers import single_threaded_children
 
@@ -46,9 +52,11 @@ def _make_env(scene: Scene | None, settings: Settings, max_steps: int, seed: int
         from stable_baselines3.common.monitor import Monitor
 
         from rlsar.planning.env import ScanEnv
+        from rlsar.planning.worlds import TrainingWorlds
 
+        worlds = TrainingWorlds(settings) if scene is None else None
         env = Monitor(ScanEnv(scene, settings=settings, max_steps=max_steps,
-                              scene_pool=scene_pool))
+                              scene_pool=scene_pool, worlds=worlds))
         env.reset(seed=seed)
         return env
 
@@ -67,14 +75,18 @@ def train(
     n_steps: int = 512,
     eval_every: int = 10_000,
     scene_pool: int = DEFAULT_SCENE_POOL,
+    init_from: str | Path | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Train a policy and write ``policy.zip``, ``policy.json``, ``learning_curve.png`` to ``out``.
 
+    Random scenes draw their world from ``settings.train`` (both presets, read
+    rate, noise, hidden share, tag count: :mod:`rlsar.planning.worlds`).
     Each of the ``envs`` worker processes keeps ``scene_pool`` drawn scenes with
     their τ_init scans (:class:`~rlsar.planning.env.ScanEnv`) and runs its
     hologram kernel on one thread, so that the workers share the cores
-    instead of competing for them. Evaluation uses fresh scenes.
+    instead of competing for them. Evaluation uses fresh scenes. ``init_from``
+    starts from a trained policy's weights (:func:`warm_start`).
     """
     sb3 = _sb3()
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
@@ -104,6 +116,8 @@ def train(
     torch.set_num_threads(1)  # the workers own the cores; the MLP updates are small
     model = sb3.PPO("MlpPolicy", vec, n_steps=max(MINIBATCH, n_steps // envs),
                     batch_size=MINIBATCH, seed=seed, verbose=0, device="cpu")
+    if init_from is not None:
+        warm_start(model, init_from)
     with warnings.catch_warnings():  # a subprocess training env beside an in-process eval env
         warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
         model.learn(total_timesteps=timesteps, callback=callbacks)
@@ -113,11 +127,44 @@ def train(
     meta = {"observation_version": OBSERVATION_VERSION, "n_tags": N_TAGS,
             "timesteps": timesteps, "envs": envs, "seed": seed, "max_steps": max_steps,
             "scene_pool": scene_pool, "n_steps": n_steps,
+            "init_from": None if init_from is None else Path(init_from).name,
             "scene": None if scene is None else scene.extra.get("name", "fixed"),
             "settings": settings_to_dict(settings)}
     (out / "policy.json").write_text(json.dumps(meta, indent=2) + "\n")
     _learning_curve(recorder.curve, out / "learning_curve.png")
     return out / "policy.zip"
+
+
+def warm_start(model: Any, path: str | Path) -> None:
+    """Copy a trained policy's weights into ``model``, whose observation may be longer.
+
+    Observation layouts only ever append entries, so an older policy's input
+    weights fill the first columns and the new entries' columns start at zero:
+    the warm-started policy acts exactly as the old one until training moves it.
+
+    Raises:
+        ConfigError: ``path`` is not a policy of the same network shape.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"{path}: no trained policy to start from")
+    old = _sb3().PPO.load(path, device="cpu").policy.state_dict()
+    new = model.policy.state_dict()
+    for key, value in new.items():
+        source = old.get(key)
+        if source is None:
+            raise ConfigError(f"{path}: has no {key}; not a policy of this network")
+        if source.shape == value.shape:
+            new[key] = source.clone()
+        elif (source.dim() == 2 and source.shape[0] == value.shape[0]
+              and source.shape[1] < value.shape[1]):
+            grown = value.new_zeros(value.shape)
+            grown[:, :source.shape[1]] = source
+            new[key] = grown
+        else:
+            raise ConfigError(f"{path}: {key} is {tuple(source.shape)}, this network needs "
+                              f"{tuple(value.shape)}")
+    model.policy.load_state_dict(new)
 
 
 def _learning_curve(curve: list[tuple[int, float, float]], path: Path) -> None:
@@ -150,8 +197,12 @@ def _load_model(path: str, mtime_ns: int) -> Any:
 class PPOPlanner:
     """A trained policy as a planner (``--planner ppo``): the eq. 3.14 state in, a setpoint out.
 
+    Layouts only ever append entries, so a policy trained on an older
+    version (1: the thesis' 5N + 3 entries) is given the first entries of
+    the current state; a newer or unknown version is refused.
+
     Args:
-        path: ``policy.zip``; its ``policy.json`` must carry the same observation version.
+        path: ``policy.zip`` with its ``policy.json`` (the observation version).
     """
 
     name = "ppo"
@@ -163,18 +214,23 @@ class PPOPlanner:
                 f"{path}: no trained policy (none ships yet; train one with rlsar train)")
         meta_path = path.with_suffix(".json")
         meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-        if meta.get("observation_version") != OBSERVATION_VERSION:
+        version = meta.get("observation_version")
+        if version not in OBSERVATION_SIZES:
             raise ConfigError(
-                f"{path}: observation version {meta.get('observation_version')} does not match "
-                f"this rlsar ({OBSERVATION_VERSION}); retrain the policy")
+                f"{path}: observation version {version} is not one this rlsar reads "
+                f"({', '.join(map(str, OBSERVATION_SIZES))}); retrain the policy or update rlsar")
         self.n_tags = int(meta.get("n_tags", N_TAGS))
         self.model = _load_model(str(path.resolve()), path.stat().st_mtime_ns)
+        self.size = OBSERVATION_SIZES[version](self.n_tags)
+        if self.model.observation_space.shape != (self.size,):
+            raise ConfigError(f"{path}: the policy takes {self.model.observation_space.shape} "
+                              f"observations, version {version} has {self.size} entries")
 
     def reset(self, settings: Settings, *, rng: np.random.Generator) -> None:
         """Nothing to prepare: the policy is deterministic."""
 
     def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
         """The policy's action for the eq. 3.14 state, mapped onto the track."""
-        obs = build_observation(state, self.n_tags)
+        obs = build_observation(state, self.n_tags)[:self.size]
         action, _ = self.model.predict(obs, deterministic=True)
         return action_to_setpoint(action, state.settings)

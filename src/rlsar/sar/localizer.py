@@ -236,6 +236,19 @@ class Localizer:
         """Every target's current estimate, in target order."""
         return [self._estimate(epc, state) for epc, state in self._tags.items()]
 
+    def nbytes(self) -> int:
+        """Bytes held in arrays: holograms, open clusters' sums, kept reads, antenna positions."""
+        total = 0
+        for state in self._tags.values():
+            total += state.hologram.nbytes + sum(a.nbytes for a in state.antenna_parts)
+            clusters = {id(c): c for c in (*state.open.values(), *state.refine_clusters)}
+            for c in clusters.values():
+                total += c.total.nbytes + sum(p.nbytes for p in c.pending)
+                total += 0 if c.contribution is None else c.contribution.nbytes
+                total += 0 if c.fine is None else c.fine.nbytes
+                total += sum(p.positions.nbytes * 2 for p in c.parts)  # positions, phase, k
+        return total
+
     def hologram(self, epc: str) -> np.ndarray:
         """The global hologram P_m of a tag (eq. 3.9), shaped like the grid."""
         return self._tags[epc].hologram.reshape(self.grid.shape)
