@@ -13,6 +13,8 @@ import pytest
 
 from rlsar.cli import main
 
+SMALL_WORLDS = Path(__file__).resolve().parent / "small_worlds.toml"  # cheap training worlds
+
 
 def _free_port():
     with socket.socket() as s:
@@ -77,7 +79,7 @@ def test_an_address_without_a_cluster_is_one_line(tmp_path):
 @pytest.mark.slow  # two tiny trainings on the cluster
 def test_train_seeds_through_ray_gives_the_local_pick(ray_head, tmp_path):
     args = ["train", "--seeds", "2", "--timesteps", "128", "--envs", "1", "--scene-pool", "2",
-            "--max-steps", "2", "--held-out-rounds", "2"]
+            "--max-steps", "2", "--held-out-rounds", "2", "--config", str(SMALL_WORLDS)]
     assert main([*args, "--out", str(tmp_path / "local")]) == 0
     assert main([*args, "--ray", ray_head, "--out", str(tmp_path / "ray")]) == 0
     local = json.loads((tmp_path / "local" / "policy.json").read_text())["selection"]

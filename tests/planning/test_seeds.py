@@ -1,9 +1,12 @@
 import json
+from pathlib import Path
 
 import pytest
 
 from rlsar.cli import main
 from rlsar.experiments.selection import SeedFigures, pick
+
+SMALL_WORLDS = Path(__file__).resolve().parents[1] / "small_worlds.toml"  # cheap training worlds
 
 
 def test_the_pick_is_the_least_distance_among_seeds_that_converge_every_tag():
@@ -16,7 +19,8 @@ def test_the_pick_is_the_least_distance_among_seeds_that_converge_every_tag():
 @pytest.mark.slow  # two tiny trainings and their held-out rounds
 def test_train_seeds_reports_every_seed_and_ships_the_pick(tmp_path, capsys):
     rc = main(["train", "--out", str(tmp_path), "--seeds", "2", "--timesteps", "128", "--envs", "1",
-               "--scene-pool", "2", "--max-steps", "2", "--held-out-rounds", "2"])
+               "--scene-pool", "2", "--max-steps", "2", "--held-out-rounds", "2",
+               "--config", str(SMALL_WORLDS)])
     assert rc == 0
     meta = json.loads((tmp_path / "policy.json").read_text())
     chosen = meta["selection"]
