@@ -13,12 +13,14 @@ from __future__ import annotations
 import math
 from statistics import NormalDist
 
+import numba
 import numpy as np
 
 from rlsar.config import ConvergenceConfig, SarConfig
 from rlsar.sar.hologram import VoxelGrid
 
 Box = tuple[float, float, float]
+LINE_TOLERANCE_M = 1e-4  # [m] spread across the principal axis below which reads lie on a line
 
 
 def confidence_interval(
@@ -115,19 +117,52 @@ def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> floa
         antenna_xyz: antenna position of each read, shape (k, 3) [m].
         estimate: estimated tag position (x̂, ŷ, ẑ) [m].
     """
-    if antenna_xyz.shape[0] < 2 or _on_one_line(antenna_xyz[:, :2]):
+    if antenna_xyz.shape[0] < 2:
         return math.inf
-    diff = antenna_xyz - np.asarray(estimate, dtype=np.float64)[None, :]
-    r = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    r = np.where(r > 0, r, np.inf)
-    ax, ay = diff[:, 0] / r, diff[:, 1] / r
-    sxx, syy, sxy = float(ax @ ax), float(ay @ ay), float(ax @ ay)
+    est = np.asarray(estimate, dtype=np.float64)
+    sxx, syy, sxy, spread = _dop_sums(np.ascontiguousarray(antenna_xyz, dtype=np.float64),
+                                      float(est[0]), float(est[1]), float(est[2]))
+    if spread < LINE_TOLERANCE_M**2:  # every position on one straight line
+        return math.inf
     det = sxx * syy - sxy * sxy
     # (AᵀA)⁻¹ has trace (sxx + syy)/det; a det that is tiny next to the
     # squared trace means the rows are (numerically) collinear.
     if not det > 1e-12 * (sxx + syy) ** 2 or not det > 0:
         return math.inf
     return math.sqrt((sxx + syy) / det)
+
+
+@numba.njit(cache=True)
+def _dop_sums(xyz, ex, ey, ez):  # pragma: no cover - jitted
+    """AᵀA of eq. 3.11 (sxx, syy, sxy), and the smaller variance of the (x, y) positions."""
+    n = xyz.shape[0]
+    sxx = syy = sxy = 0.0
+    mx = my = 0.0
+    for k in range(n):
+        mx += xyz[k, 0]
+        my += xyz[k, 1]
+    mx /= n
+    my /= n
+    cxx = cyy = cxy = 0.0
+    for k in range(n):
+        dx, dy, dz = xyz[k, 0] - ex, xyz[k, 1] - ey, xyz[k, 2] - ez
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if r > 0:
+            ax, ay = dx / r, dy / r
+            sxx += ax * ax
+            syy += ay * ay
+            sxy += ax * ay
+        ux, uy = xyz[k, 0] - mx, xyz[k, 1] - my
+        cxx += ux * ux
+        cyy += uy * uy
+        cxy += ux * uy
+    cxx /= n
+    cyy /= n
+    cxy /= n
+    # smaller eigenvalue of the 2 × 2 covariance [[cxx, cxy], [cxy, cyy]]
+    half_trace = 0.5 * (cxx + cyy)
+    spread = half_trace - math.sqrt(max(0.25 * (cxx - cyy) ** 2 + cxy * cxy, 0.0))
+    return sxx, syy, sxy, spread
 
 
 def is_converged(box: Box, dop: float, criteria: ConvergenceConfig) -> bool:
@@ -137,14 +172,3 @@ def is_converged(box: Box, dop: float, criteria: ConvergenceConfig) -> bool:
     """
     cx, cy, cz = box
     return cx < criteria.cx and cy < criteria.cy and cz < criteria.cz and dop < criteria.dop
-
-
-LINE_TOLERANCE_M = 1e-4  # [m] spread across the principal axis below which reads lie on a line
-
-
-def _on_one_line(xy: np.ndarray) -> bool:
-    """True when the antenna positions (k, 2) lie on one straight line (within 0.1 mm)."""
-    centred = xy - xy.mean(axis=0)
-    cov = centred.T @ centred / xy.shape[0]
-    smallest = float(np.linalg.eigvalsh(cov)[0])
-    return smallest < LINE_TOLERANCE_M**2
