@@ -109,6 +109,16 @@ class CoherentGroups:
             else np.concatenate([p.weights() for p in parts]),
         )
 
+    @staticmethod
+    def concat_merged(runs: list[list[CoherentGroups]]) -> CoherentGroups:
+        """One group per run, holding every row of that run's tables."""
+        flat = CoherentGroups.concat([p for run in runs for p in run])
+        lengths = [sum(p.n_reads for p in run) for run in runs]
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+        keys = tuple(run[0].keys[0] if run and run[0].keys else ("", 0, 0) for run in runs)
+        return CoherentGroups(flat.positions, flat.phase_rad, flat.wavenumber, offsets, keys,
+                              np.zeros(len(runs), dtype=bool), flat.amplitude)
+
     @classmethod
     def empty(cls) -> CoherentGroups:
         """No groups at all."""

@@ -310,8 +310,7 @@ class Localizer:
                 c.fine, c.fine_parts = None, 0
         behind = [c for c in counted if c.fine_parts < len(c.parts)]
         if behind:
-            new = CoherentGroups.concat(
-                [CoherentGroups.concat(c.parts[c.fine_parts:]).merged() for c in behind])
+            new = CoherentGroups.concat_merged([c.parts[c.fine_parts:] for c in behind])
             sums = self._kernel(fine, bin_reads(new, self._bin_m))
             for c, s in zip(behind, sums, strict=True):
                 c.fine = s if c.fine is None else c.fine + s
