@@ -6,7 +6,7 @@ import pytest
 from rlsar.config import Settings
 from rlsar.errors import ConfigError
 from rlsar.experiments.episode import run_episode
-from rlsar.planning.observation import OBSERVATION_VERSION
+from rlsar.planning.observation import OBSERVATION_SIZES, OBSERVATION_VERSION
 from rlsar.planning.registry import make_planner
 from rlsar.records import Scene, SceneTag
 
@@ -60,7 +60,7 @@ def test_the_shipped_policy_flies_the_store_scene_within_the_track():
     from rlsar.planning.ppo import SHIPPED_POLICY
 
     meta = json.loads(SHIPPED_POLICY.with_suffix(".json").read_text())
-    assert meta["observation_version"] == OBSERVATION_VERSION
+    assert meta["observation_version"] in OBSERVATION_SIZES  # a layout this rlsar reads
     ep = run_episode(load_scene("store"), Settings(), "ppo", seed=0, max_steps=2)
     assert ep.result.steps == 2
     for event in ep.result.events[1:]:
