@@ -1,12 +1,13 @@
 """Planner tables of docs/results.md from several ``rlsar evaluate`` runs of one scene and config.
 
-    python benchmarks/planner_tables.py DIR [DIR ...]
+    python benchmarks/planner_tables.py [--reference PLANNER] DIR [DIR ...]
 
 Every DIR holds a ``results.json``; runs made with the same ``--seed`` share
 round i's seed and scene, so their rounds can stand side by side. Every
 ratio compares the same rounds: ``÷ hindsight`` uses the rounds the
-hindsight bound flew, ``÷ ppo`` (``ppo ÷`` for the criteria of the planner
-issue: baseline distance over PPO's) the rounds PPO flew.
+hindsight bound flew, ``÷ ppo`` (a baseline's distance over PPO's, as the
+planner issue's criteria put it) the rounds the reference planner flew
+(``ppo`` unless ``--reference`` names another, e.g. ``ppo:PATH``).
 """
 
 from __future__ import annotations
@@ -26,14 +27,18 @@ def _mean_distance(rounds: list[RoundResult], keep: set[int]) -> float:
 
 
 def main() -> None:
+    args = sys.argv[1:]
+    reference = "ppo"
+    if args[:1] == ["--reference"]:
+        reference, args = args[1], args[2:]
     runs = [Evaluation.from_json(json.loads((Path(d) / "results.json").read_text()))
-            for d in sys.argv[1:]]
+            for d in args]
     by: dict[str, list[RoundResult]] = {}
     for run in runs:
         for planner, rounds in run.by_planner().items():
             by.setdefault(planner, []).extend(rounds)
     bound = {r.round for r in by.get("hindsight", [])}
-    ppo = {r.round for r in by.get("ppo", [])}
+    ppo = {r.round for r in by.get(reference, [])}
     print("| planner | rounds | mean distance [m] | ÷ hindsight | ÷ ppo | tags converged (mean) "
           "| every tag converged | error at convergence, mean / p90 [m] | region holds the tag at "
           "convergence |")
@@ -46,8 +51,8 @@ def main() -> None:
         if bound and planner != "hindsight":
             ratio = f"{_mean_distance(rounds, bound) / _mean_distance(by['hindsight'], bound):.2f}"
         to_ppo = "–"
-        if ppo and planner != "ppo":
-            to_ppo = f"{_mean_distance(rounds, ppo) / _mean_distance(by['ppo'], ppo):.2f}"
+        if ppo and planner != reference:
+            to_ppo = f"{_mean_distance(rounds, ppo) / _mean_distance(by[reference], ppo):.2f}"
         print(f"| {planner} | {s['rounds']} | {s['mean_distance_m']:.2f} | {ratio} | {to_ppo} "
               f"| {s['converged_tags_mean']:.1f} | {100 * s['all_converged_share']:.0f} % "
               f"| {s['converged_error_mean_m']:.3f} / {s['converged_error_p90_m']:.3f} "
