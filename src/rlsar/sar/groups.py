@@ -86,12 +86,6 @@ class CoherentGroups:
         """Group g alone."""
         return self.subset(g, g + 1)
 
-    def merged(self) -> CoherentGroups:
-        """All rows as one group."""
-        return CoherentGroups(self.positions, self.phase_rad, self.wavenumber,
-                              np.array([0, self.n_reads], dtype=np.int64),
-                              self.keys[:1], self.continues[:1], self.amplitude)
-
     @staticmethod
     def concat(parts: list[CoherentGroups]) -> CoherentGroups:
         """Groups of several tables back to back."""

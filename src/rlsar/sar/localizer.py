@@ -246,7 +246,8 @@ class Localizer:
                 total += c.total.nbytes + sum(p.nbytes for p in c.pending)
                 total += 0 if c.contribution is None else c.contribution.nbytes
                 total += 0 if c.fine is None else c.fine.nbytes
-                total += sum(p.positions.nbytes * 2 for p in c.parts)  # positions, phase, k
+                total += sum(p.positions.nbytes + p.phase_rad.nbytes + p.wavenumber.nbytes
+                             for p in c.parts)
         return total
 
     def hologram(self, epc: str) -> np.ndarray:
