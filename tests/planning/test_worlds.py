@@ -78,3 +78,15 @@ def test_a_warm_start_from_an_older_layout_acts_as_the_old_policy(tmp_path):
         np.testing.assert_allclose(a_new, a_old, atol=1e-6)
     with pytest.raises(ConfigError, match="no trained policy to start from"):
         warm_start(new, tmp_path / "none.zip")
+
+
+def test_train_with_a_missing_start_policy_or_bad_ranges_is_one_line(tmp_path, capsys):
+    from rlsar.cli import main
+
+    assert main(["train", "--out", str(tmp_path), "--init-from", str(tmp_path / "none.zip")]) == 2
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[train]\nread_rate_hz = [750, 100]\n")
+    assert main(["train", "--out", str(tmp_path), "--config", str(bad), "--timesteps", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "--init-from" in err[-2] and "does not exist" in err[-2]
+    assert err[-1].startswith("rlsar: error: ") and "train.read_rate_hz" in err[-1]

@@ -170,7 +170,7 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
               help="held-out random scenes each seed's policy is judged on (with --seeds)")
 @click.option("--ray", "ray_address", help="train the seeds and fly the held-out rounds on a Ray "
                                            "cluster: auto, or HOST:PORT (extra: ray)")
-@click.option("--init-from", "init_from", type=click.Path(path_type=Path),
+@click.option("--init-from", "init_from", type=click.Path(path_type=Path, exists=True, dir_okay=False),
               help="start from this policy.zip's weights (an older observation layout is padded)")
 def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: str | None,
           max_steps: int, scene_pool: int, config_path: str, seeds: int, held_out_rounds: int,
