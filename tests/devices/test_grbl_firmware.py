@@ -14,12 +14,24 @@ from pathlib import Path
 import pytest
 
 from rlsar.config import TrackConfig
+from rlsar.devices import grbl
 from rlsar.devices.grbl import GarbledStatus, GrblError, GrblTrack, parse_status
 
 # beside the project, or wherever RLSAR_GRBL_SIM says (a clone elsewhere, as CI makes)
 GRBL_SIM = Path(os.environ.get("RLSAR_GRBL_SIM")
                 or Path(__file__).resolve().parents[3] / "shared" / "tools" / "grbl-sim")
 SMALL = TrackConfig(x=(0.0, 0.05), y=(0.0, 0.05), antenna_z=2.4, speed_mm_min=400.0)
+
+
+# grbl-sim steps the AVR's 16 MHz clock in software (about 1.3 cores here) and falls behind real
+# time when the machine is busy: a CI run measured 13 of 29 mm in 11.6 s, 0.45x real time. A real
+# board keeps time, so the driver's bound stays 1.5x; on the simulator moves may take 3x their plan.
+SIMULATOR_MOVE_MARGIN = 3.0
+
+
+@pytest.fixture(autouse=True)
+def simulator_time(monkeypatch):
+    monkeypatch.setattr(grbl, "MOVE_MARGIN", SIMULATOR_MOVE_MARGIN)
 
 
 @pytest.fixture(scope="module")
