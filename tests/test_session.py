@@ -117,3 +117,35 @@ def test_simulate_bad_input_exits_2(tmp_path, args, needle):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0]
     assert not (tmp_path / "r.json").exists()
+
+
+@pytest.mark.parametrize("preset", ["calibrated", "realistic"])
+def test_a_fork_is_independent_and_equals_a_deep_copy(preset):
+    """Session.fork shares what never changes; neither copy may see the other's scans."""
+    import copy
+
+    from rlsar.config import load_settings
+    from rlsar.sim.scene import random_scene, settings_for_scene
+
+    rng = np.random.default_rng(3)
+    scene = random_scene(12, rng=rng, hidden_share=0.5)
+    settings = settings_for_scene(load_settings(preset).replace("sim", read_rate_hz=100.0), scene)
+    session = Session(SimScanner(scene, settings, rng=rng), settings, targets=scene.epcs,
+                      keep_events=False)
+    session.begin()
+    assert not session.all_converged  # open tags, whose state a fork must copy
+    reference = copy.deepcopy(session)
+    twin = session.fork(session.scanner.fork())
+    steps = [(2.5, 0.4), (0.3, 1.9), (2.0, 2.0)]
+    for p in steps[::-1]:  # the twin flies elsewhere first: the original must not notice
+        twin.advance(p)
+    twin = session.fork(session.scanner.fork())
+    for p in steps:
+        for s in (twin, session, reference):
+            s.advance(p)
+    for s in (twin, session):
+        assert s.estimates == reference.estimates
+        assert s.distance_m == reference.distance_m
+        for epc in scene.epcs:
+            np.testing.assert_array_equal(s.localizer.hologram(epc),
+                                          reference.localizer.hologram(epc))

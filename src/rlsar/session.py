@@ -13,6 +13,7 @@ progress, twin, inventory, evaluation).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -138,6 +139,19 @@ class Session:
         """What the planner sees now."""
         return PlannerState(self.estimates, self.scanner.position, self.distance_m, self.steps,
                             self.settings, self.max_steps)
+
+    def fork(self, scanner: Scanner) -> Session:
+        """An independent copy of the session as it stands, scanning with ``scanner``.
+
+        The copy tells no listener and keeps no events: the training env's and
+        the hindsight bound's what-ifs (:meth:`Localizer.fork`).
+        """
+        twin = copy.copy(self)
+        twin.scanner = scanner
+        twin.localizer = self.localizer.fork()
+        twin.listeners, twin.events, twin.keep_events = [], [], False
+        twin._localized = dict(self._localized)
+        return twin
 
     def begin(self) -> StepEvent:
         """Scan τ_init and localize (thesis §3.2.1, footnote 2)."""

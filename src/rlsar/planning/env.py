@@ -16,8 +16,8 @@ scene also draws its world: configuration, read rate, noise, hidden share
 and tag count from the ``[train]`` ranges.
 
 With ``scene_pool = K`` the episodes draw from K scenes of the generator
-whose τ_init scans are simulated once and kept: a reset then copies a kept
-session and gives its reader fresh randomness, instead of scanning τ_init
+whose τ_init scans are simulated once and kept: a reset then forks a kept
+session (:meth:`~rlsar.session.Session.fork`) with fresh reader randomness, instead of scanning τ_init
 (about a third of the cost of training) again. ``K = 0`` scans every episode.
 A slot's scene and τ_init come from its own seed, so keeping it is only a
 cache: the pool keeps sessions while they fit ``POOL_BYTES`` (a 50-tag
@@ -30,7 +30,6 @@ not simulated (:meth:`~rlsar.sim.scanner.SimScanner.stop_reporting`).
 
 from __future__ import annotations
 
-import copy
 from typing import Any
 
 import gymnasium as gym
@@ -122,8 +121,8 @@ class ScanEnv(gym.Env):
                 if self._pool_bytes + size <= POOL_BYTES:
                     self._pool[slot] = kept
                     self._pool_bytes += size
-            self.session = copy.deepcopy(kept)
-            self.session.scanner.rng = np.random.default_rng(int(rng.integers(2**63)))
+            fresh = np.random.default_rng(int(rng.integers(2**63)))
+            self.session = kept.fork(kept.scanner.fork(fresh))
         self._stop_reporting_localized()
         return self._obs(), {"distance_m": self.session.distance_m}
 

@@ -49,14 +49,7 @@ class _Plan:
 
 def _fork(session: Any) -> Any:
     """A copy of the session, reader randomness included, that tells no listener and keeps no log."""
-    listeners, events = session.listeners, session.events
-    session.listeners, session.events = [], []
-    try:
-        twin = copy.deepcopy(session)
-    finally:
-        session.listeners, session.events = listeners, events
-    twin.keep_events = False
-    return twin
+    return session.fork(session.scanner.fork())
 
 
 def _candidates(settings: Settings) -> list[tuple[float, float]]:

@@ -16,6 +16,8 @@ its weighted hologram (24 B × voxels), plus 24 B per used read for the DoP.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -111,6 +113,25 @@ class _TagState:
     fine_centre: tuple[float, ...] | None = None  # where the clusters' ``fine`` sums lie
     estimate: TagEstimate | None = None
     frozen: bool = False
+
+    def fork(self) -> _TagState:
+        """A copy that later updates of either leave the other untouched (see :meth:`Localizer.fork`)."""
+        if self.frozen:  # nothing of a frozen tag changes again
+            return self
+        clusters: dict[int, _Cluster] = {}
+
+        def twin(c: _Cluster) -> _Cluster:
+            new = clusters.get(id(c))
+            if new is None:  # the sum grows in place; the rest is replaced, never changed
+                new = dataclasses.replace(c, total=c.total.copy(), pending=list(c.pending),
+                                          parts=list(c.parts))
+                clusters[id(c)] = new
+            return new
+
+        return dataclasses.replace(
+            self, hologram=self.hologram.copy(), antenna_parts=list(self.antenna_parts),
+            open={k: twin(c) for k, c in self.open.items()},
+            refine_clusters=[twin(c) for c in self.refine_clusters])
 
     def antenna_xyz(self) -> np.ndarray:
         if len(self.antenna_parts) > 1:
@@ -224,6 +245,17 @@ class Localizer:
                 state = self._tags.get(key[0])
                 if state is not None:
                     state.open.pop(key, None)
+
+    def fork(self) -> Localizer:
+        """An independent copy, as ``copy.deepcopy`` would give, that shares what never changes.
+
+        The grid, the settings, kept reads and frozen tags are shared; holograms,
+        open clusters' sums and the lists that grow are copied.
+        """
+        twin = copy.copy(self)
+        twin._tags = {epc: state.fork() for epc, state in self._tags.items()}
+        twin._tails = dict(self._tails)
+        return twin
 
     def freeze(self, epc: str) -> None:
         """Stop updating a tag (it is localized): its estimate stays as it is, at no further cost."""

@@ -9,6 +9,7 @@ succeeds with the readability t_r of eq. 4.1 of its simulated RSSI.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterable, Sequence
 
@@ -86,6 +87,17 @@ class SimScanner:
         self._position = (float(end[0]), float(end[1]))
         self._clock = motion.end_time + PAUSE_BETWEEN_SCANS_S
         return ScanLog(feedback, reads)
+
+    def fork(self, rng: np.random.Generator | None = None) -> SimScanner:
+        """An independent copy at the same position and clock, drawing from ``rng``.
+
+        Without ``rng`` the copy continues this scanner's random stream (a copy
+        of its state), so both record the same reads from here on.
+        """
+        twin = copy.copy(self)
+        twin.rng = copy.deepcopy(self.rng) if rng is None else rng
+        twin._unreported = self._unreported.copy()
+        return twin
 
     def stop_reporting(self, epcs: Iterable[str]) -> None:
         """Report no more reads of these tags (the training env's localized ones).
