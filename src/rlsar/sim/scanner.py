@@ -81,7 +81,7 @@ class SimScanner:
         s = self.settings
         motion = plan_motion(self._position, trajectory, s.track, self._clock)
         feedback = sample_feedback(motion, s.sim.feedback_hz, s.sim.feedback_jitter_s, self.rng)
-        t = sample_read_times(motion, s.sim.read_rate_hz, self.rng)
+        t = sample_read_times(motion, self._attempt_rate_hz(), self.rng)
         reads = self._reads_at(t, motion.position(t))
         end = motion.xy[-1]
         self._position = (float(end[0]), float(end[1]))
@@ -103,7 +103,8 @@ class SimScanner:
         """Report no more reads of these tags (the training env's localized ones).
 
         They still take their share of the read attempts, as in the field; only
-        the reads a caller would discard are not simulated. Which reads the
+        the reads a caller would discard are not simulated: the attempts on the
+        others are a Poisson process at their share of the rate. Which reads the
         other tags get is unchanged in distribution, not in the random draws.
         """
         index = {epc: i for i, epc in enumerate(self.scene.epcs)}
@@ -121,19 +122,28 @@ class SimScanner:
         if t_knots.size < 2 or t_knots[-1] <= t_knots[0]:
             return Reads.empty()
         duration = float(t_knots[-1] - t_knots[0])
-        n = self.rng.poisson(self.settings.sim.read_rate_hz * duration)
+        n = self.rng.poisson(self._attempt_rate_hz() * duration)
         t = np.sort(self.rng.uniform(t_knots[0], t_knots[-1], n))
         xy = np.column_stack([np.interp(t, t_knots, xy_knots[:, 0]),
                               np.interp(t, t_knots, xy_knots[:, 1])])
         return self._reads_at(t, xy)
 
-    def _reads_at(self, t: np.ndarray, xy: np.ndarray) -> Reads:
-        """Read attempts at times ``t`` from antenna positions ``xy``, each for a random tag."""
+    def _attempt_rate_hz(self) -> float:
+        """Read attempts per second on the tags still reported: each tag gets 1/n of the rate."""
         n_tags = self._tags.shape[0]
-        tag = self.rng.integers(0, n_tags, t.size) if n_tags else np.zeros(0, dtype=np.int64)
-        if self._unreported.any():
-            wanted = ~self._unreported[tag]
-            t, tag, xy = t[wanted], tag[wanted], xy[wanted]
+        reported = n_tags - int(self._unreported.sum())
+        return self.settings.sim.read_rate_hz * reported / n_tags if n_tags else 0.0
+
+    def _reads_at(self, t: np.ndarray, xy: np.ndarray) -> Reads:
+        """Read attempts at times ``t`` from antenna positions ``xy``, each for a reported tag.
+
+        The attempts on unreported tags were thinned out of the Poisson process.
+        """
+        reported = np.flatnonzero(~self._unreported)
+        if reported.size == 0:
+            t, xy, tag = t[:0], xy[:0], np.zeros(0, dtype=np.int64)
+        else:
+            tag = reported[self.rng.integers(0, reported.size, t.size)]
         return self._reads(t, tag, xy)
 
     def _frequencies(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
