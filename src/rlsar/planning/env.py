@@ -20,8 +20,9 @@ whose τ_init scans are simulated once and kept: a reset then forks a kept
 session (:meth:`~rlsar.session.Session.fork`) with fresh reader randomness, instead of scanning τ_init
 (about a third of the cost of training) again. ``K = 0`` scans every episode.
 A slot's scene and τ_init come from its own seed, so keeping it is only a
-cache: the pool keeps sessions while they fit ``POOL_BYTES`` (a 50-tag
-hopping scene holds hundreds of MB) and scans the others again, identically.
+cache: the pool is filled at the first reset (a reset with the same seed
+keeps it), keeps sessions while they fit ``POOL_BYTES`` (a 50-tag hopping
+scene holds hundreds of MB) and scans the others again, identically.
 
 The simulated reader stops reporting a tag once it is localized: the
 session would only discard those reads (the tag is frozen), so they are
@@ -53,7 +54,7 @@ ALPHA = 1.0 / 180.0  # thesis footnote 6
 BETA = 1.0
 SUCCESS_REWARD = 1.0
 LIMIT_PENALTY = -1.0
-POOL_BYTES = 768 * 2**20  # [B] arrays of the kept τ_init sessions, per environment
+POOL_BYTES = 2 * 2**30  # [B] arrays of the kept τ_init sessions, per environment
 
 
 def scan_penalty(length_m: float) -> float:
@@ -112,19 +113,41 @@ class ScanEnv(gym.Env):
             self.session = self._begin(rng)
         else:
             if self._pool_seed is None or seed is not None:
-                self._pool_seed, self._pool, self._pool_bytes = int(rng.integers(2**63)), {}, 0
+                pool_seed = int(rng.integers(2**63))
+                if pool_seed != self._pool_seed:  # the same seed again: the same pool, kept
+                    self._pool_seed, self._pool, self._pool_bytes = pool_seed, {}, 0
+                    self._fill_pool()
             slot = int(rng.integers(self.scene_pool))
             kept = self._pool.get(slot)
             if kept is None:
-                kept = self._begin(np.random.default_rng([self._pool_seed, slot]))
-                size = kept.localizer.nbytes()
-                if self._pool_bytes + size <= POOL_BYTES:
-                    self._pool[slot] = kept
-                    self._pool_bytes += size
+                kept = self._keep(slot)
             fresh = np.random.default_rng(int(rng.integers(2**63)))
             self.session = kept.fork(kept.scanner.fork(fresh))
         self._stop_reporting_localized()
         return self._obs(), {"distance_m": self.session.distance_m}
+
+    def _keep(self, slot: int) -> Session:
+        """Scan a slot's scene and τ_init, from the slot's own seed; keep it while it fits."""
+        assert self._pool_seed is not None
+        kept = self._begin(np.random.default_rng([self._pool_seed, slot]))
+        size = kept.localizer.nbytes()
+        if self._pool_bytes + size <= POOL_BYTES:
+            self._pool[slot] = kept
+            self._pool_bytes += size
+        return kept
+
+    def _fill_pool(self) -> None:
+        """Scan every slot now, until the bytes run out (the rest are scanned when drawn).
+
+        Filled lazily, a slot's first draw costs a τ_init scan (about 0.13 s in
+        the thesis world) while the other training workers wait at the
+        synchronous step; filled at the first reset, the workers fill theirs side by side.
+        """
+        for slot in range(self.scene_pool):
+            before = self._pool_bytes
+            self._keep(slot)
+            if self._pool_bytes == before:
+                break
 
     def _stop_reporting_localized(self) -> None:
         s = self.session
