@@ -93,14 +93,24 @@ class TagEstimate:
 class _Cluster:
     """A cluster that may still grow: its complex sum, read count and current contribution."""
 
-    total: np.ndarray  # S of eq. 3.8, complex (M,)
+    total: np.ndarray | None  # S of eq. 3.8, complex (M,); None once closed
     n: int
-    contribution: np.ndarray | None = None  # w · P of eq. 3.9 while counted, (M,)
+    contribution: np.ndarray | None = None  # w · P of eq. 3.9 while open and counted, (M,)
     pending: list[np.ndarray] = field(default_factory=list)  # antenna rows not yet counted
     parts: list[CoherentGroups] = field(default_factory=list)  # reads, kept for refinement
-    weight: float = 0.0
+    weight: float = 0.0  # w of eq. 3.9 (its maximum), while counted
+    counted: bool = False  # it has reached the minimum read count and is in P_m
     fine: np.ndarray | None = None  # S of eq. 3.8 on the refinement grid, over parts[:fine_parts]
     fine_parts: int = 0
+
+    def close(self) -> None:
+        """No read can extend it any more: keep only what the refinement needs.
+
+        A hopping reader leaves hundreds of closed clusters per tag; their
+        voxel-sized sums were most of a realistic session's memory.
+        """
+        self.total = self.contribution = None
+        self.pending = []
 
 
 @dataclass
@@ -123,7 +133,8 @@ class _TagState:
         def twin(c: _Cluster) -> _Cluster:
             new = clusters.get(id(c))
             if new is None:  # the sum grows in place; the rest is replaced, never changed
-                new = dataclasses.replace(c, total=c.total.copy(), pending=list(c.pending),
+                total = None if c.total is None else c.total.copy()
+                new = dataclasses.replace(c, total=total, pending=list(c.pending),
                                           parts=list(c.parts))
                 clusters[id(c)] = new
             return new
@@ -202,14 +213,18 @@ class Localizer:
         minimum = self.settings.sar.min_cluster_reads
         refine = self.settings.sar.refine
         counted: list[_Cluster] = []
+        ended: list[_Cluster] = []
         for g, key in enumerate(groups.keys):
             a, b = int(groups.offsets[g]), int(groups.offsets[g + 1])
             cluster = state.open.get(key) if groups.continues[g] else None
             if cluster is None:
+                if key in state.open:  # this key's open cluster ends where the new one starts
+                    ended.append(state.open[key])
                 cluster = _Cluster(sums[g].copy(), 0)
                 if refine:
                     state.refine_clusters.append(cluster)
             else:
+                assert cluster.total is not None
                 cluster.total += sums[g]
             cluster.n += b - a
             cluster.pending.append(groups.positions[a:b])
@@ -218,8 +233,14 @@ class Localizer:
             state.open[key] = cluster
             if cluster.n >= minimum:
                 counted.append(cluster)
-        if not counted:
-            return
+        if counted:
+            self._count(state, counted)
+        for c in ended:  # after counting: a cluster may end in the batch that counted it
+            c.close()
+
+    @staticmethod
+    def _count(state: _TagState, counted: list[_Cluster]) -> None:
+        """Put clusters at or above the minimum read count into P_m (eq. 3.8-3.9)."""
         # eq. 3.8 for every cluster at once, then eq. 3.9: each weighted by its own maximum
         likelihood = np.abs(np.stack([c.total for c in counted]))
         likelihood /= np.array([c.n for c in counted], dtype=np.float64)[:, None]
@@ -229,7 +250,7 @@ class Localizer:
         for c, w, new in zip(counted, weights, likelihood, strict=True):
             if c.contribution is not None:
                 state.hologram -= c.contribution
-            c.weight = float(w)
+            c.weight, c.counted = float(w), True
             c.contribution = new
             state.antenna_parts.extend(c.pending)
             c.pending = []
@@ -243,8 +264,8 @@ class Localizer:
             if math.hypot(end[0] - tail.xy[0], end[1] - tail.xy[1]) > tail.max_gap_m:
                 del self._tails[key]
                 state = self._tags.get(key[0])
-                if state is not None:
-                    state.open.pop(key, None)
+                if state is not None and key in state.open:
+                    state.open.pop(key).close()
 
     def fork(self) -> Localizer:
         """An independent copy, as ``copy.deepcopy`` would give, that shares what never changes.
@@ -275,7 +296,8 @@ class Localizer:
             total += state.hologram.nbytes + sum(a.nbytes for a in state.antenna_parts)
             clusters = {id(c): c for c in (*state.open.values(), *state.refine_clusters)}
             for c in clusters.values():
-                total += c.total.nbytes + sum(p.nbytes for p in c.pending)
+                total += 0 if c.total is None else c.total.nbytes
+                total += sum(p.nbytes for p in c.pending)
                 total += 0 if c.contribution is None else c.contribution.nbytes
                 total += 0 if c.fine is None else c.fine.nbytes
                 total += sum(p.positions.nbytes + p.phase_rad.nbytes + p.wavenumber.nbytes
@@ -333,7 +355,7 @@ class Localizer:
             axes.append(axis[(axis >= lo - 1e-9) & (axis <= hi + 1e-9)])
         gx, gy, gz = np.meshgrid(*axes, indexing="ij")
         fine = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
-        counted = [c for c in state.refine_clusters if c.contribution is not None]
+        counted = [c for c in state.refine_clusters if c.counted]
         if not counted:
             return centre
         key = tuple(float(v) for v in centre)
