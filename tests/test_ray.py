@@ -78,12 +78,20 @@ def test_an_address_without_a_cluster_is_one_line(tmp_path):
 
 @pytest.mark.slow  # two tiny trainings on the cluster
 def test_train_seeds_through_ray_gives_the_local_pick(ray_head, tmp_path):
+    import shutil
+
+    from rlsar.planning.ppo import SHIPPED_POLICY
+
+    start = tmp_path / "v1.zip"  # a warm start travels to the tasks as bytes, not as a path
+    shutil.copy(SHIPPED_POLICY, start)
     args = ["train", "--seeds", "2", "--timesteps", "128", "--envs", "1", "--scene-pool", "2",
-            "--max-steps", "2", "--held-out-rounds", "2", "--config", str(SMALL_WORLDS)]
+            "--max-steps", "2", "--held-out-rounds", "2", "--config", str(SMALL_WORLDS),
+            "--init-from", str(start)]
     assert main([*args, "--out", str(tmp_path / "local")]) == 0
     assert main([*args, "--ray", ray_head, "--out", str(tmp_path / "ray")]) == 0
-    local = json.loads((tmp_path / "local" / "policy.json").read_text())["selection"]
-    remote = json.loads((tmp_path / "ray" / "policy.json").read_text())["selection"]
-    assert remote == local
+    local = json.loads((tmp_path / "local" / "policy.json").read_text())
+    remote = json.loads((tmp_path / "ray" / "policy.json").read_text())
+    assert remote["selection"] == local["selection"]
+    assert remote["init_from"] == local["init_from"] == "v1.zip"
     for seed in (0, 1):
         assert (tmp_path / "ray" / f"seed-{seed}" / "policy.zip").stat().st_size > 10_000

@@ -52,14 +52,23 @@ def _train_job(job: tuple[int, dict[str, Any]]) -> dict[str, bytes]:
 
     seed, kwargs = job
     with tempfile.TemporaryDirectory(prefix=f"rlsar-seed-{seed}-") as scratch:
-        train(scratch, seed=seed, **kwargs)
-        return {name: (Path(scratch) / name).read_bytes() for name in POLICY_FILES
-                if (Path(scratch) / name).exists()}
+        if kwargs.get("init_from") is not None:  # travels as bytes: the node may not share a disk
+            name, data = kwargs["init_from"]
+            start = Path(scratch) / "init" / name
+            start.parent.mkdir()
+            start.write_bytes(data)
+            kwargs = {**kwargs, "init_from": start}
+        out = Path(scratch) / "out"
+        train(out, seed=seed, **kwargs)
+        return {name: (out / name).read_bytes() for name in POLICY_FILES if (out / name).exists()}
 
 
 def train_seeds(out: Path, seeds: Sequence[int], *, ray_address: str | None = None,
                 progress: Callable[[int, int], None] | None = None, **train_kwargs: Any) -> list[Path]:
     """Train every seed into ``out/seed-N/``; returns the policy paths."""
+    if train_kwargs.get("init_from") is not None:
+        start = Path(train_kwargs["init_from"])
+        train_kwargs = {**train_kwargs, "init_from": (start.name, start.read_bytes())}
     jobs = [(s, train_kwargs) for s in seeds]
     if ray_address is not None:
         from rlsar.workers import ray_map
