@@ -14,6 +14,8 @@ def test_the_pick_is_the_least_distance_among_seeds_that_converge_every_tag():
                SeedFigures(2, 8.0, 0.96, 0.03, 15)]
     assert pick(figures).seed == 2  # seed 1 flies less but misses tags in 10 % of rounds
     assert pick([SeedFigures(0, 9.0, 0.5, 0.02, 9), SeedFigures(1, 7.0, 0.4, 0.02, 8)]).seed == 0
+    # no round converges every tag (the realistic preset): the most tags, not the shortest flight
+    assert pick([SeedFigures(0, 35.0, 0.0, 0.05, 7.2), SeedFigures(1, 30.0, 0.0, 0.05, 6.0)]).seed == 0
 
 
 @pytest.mark.slow  # two tiny trainings and their held-out rounds

@@ -8,7 +8,8 @@ scenes that no training episode saw (the evaluation scene stream, from
 presets by default; a seed's figures are the means over the worlds), and
 the winner is the one with the least mean distance among those that
 localize every tag in at least ``MIN_ALL_CONVERGED`` of the rounds (when
-none does: the most rounds all-converged, then the least distance). Every
+none does: the most rounds all-converged, then the most tags localized,
+then the least distance). Every
 seed's figures are reported and kept in the winner's ``policy.json``, so
 the spread is visible.
 """
@@ -92,11 +93,18 @@ def train_seeds(out: Path, seeds: Sequence[int], *, ray_address: str | None = No
 
 
 def pick(figures: Sequence[SeedFigures]) -> SeedFigures:
-    """The least mean distance among seeds at ≥ MIN_ALL_CONVERGED; else the most converged."""
+    """The least mean distance among seeds at ≥ MIN_ALL_CONVERGED; else the most converged.
+
+    Without an eligible seed: the most rounds all-converged, then the most tags
+    localized per round (where no round converges every tag, as in the
+    realistic preset, a short flight that localizes fewer tags must not win),
+    then the least distance.
+    """
     eligible = [f for f in figures if f.all_converged_share >= MIN_ALL_CONVERGED]
     if eligible:
         return min(eligible, key=lambda f: (f.mean_distance_m, f.seed))
-    return min(figures, key=lambda f: (-f.all_converged_share, f.mean_distance_m, f.seed))
+    return min(figures, key=lambda f: (-f.all_converged_share, -f.converged_tags_mean,
+                                       f.mean_distance_m, f.seed))
 
 
 def select(out: Path, seeds: Sequence[int], settings: Settings, *, rounds: int,
