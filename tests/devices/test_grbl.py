@@ -170,3 +170,35 @@ def test_an_open_safety_door_ends_the_move_within_its_bound_with_a_feed_hold():
         assert 0 < rows[-1][0] < 0.1
     finally:
         emu.stop()
+
+
+def test_a_read_only_query_whose_ok_was_garbled_is_asked_again_a_move_is_not():
+    """A garbled byte can eat an ``ok`` (grbl-sim under load, a noisy cable): ``$$`` is asked
+    once more; a motion line is never repeated."""
+    class Port:  # answers each line it is sent; the first ``$$`` loses its ``ok``
+        def __init__(self):
+            self.sent, self.pending = [], b""
+
+        def write(self, data):
+            line = data.decode().strip()
+            self.sent.append(line)
+            if line == "$$":
+                first = self.sent.count("$$") == 1
+                self.pending += b"$110=500.000\r\n" + (b"oj\r\n" if first else b"ok\r\n")
+
+        def flush(self):
+            pass
+
+        def read(self, n):
+            out, self.pending = self.pending, b""
+            return out
+
+        def close(self):
+            pass
+
+    track = GrblTrack("loop://", TrackConfig())
+    track.port = Port()
+    assert track.query("$$", timeout_s=0.2) == ["$110=500.000"] and track.port.sent == ["$$", "$$"]
+    with pytest.raises(GrblError, match=r"no answer to 'G1 X1'"):
+        track.command("G1 X1", timeout_s=0.2)
+    assert track.port.sent[-1] == "G1 X1" and track.port.sent.count("G1 X1") == 1

@@ -113,6 +113,21 @@ class GrblTrack:
             if not reply.startswith("<"):
                 got.append(reply)
 
+    def query(self, line: str, timeout_s: float = LINE_TIMEOUT_S) -> list[str]:
+        """A read-only command (``$$``, ``$I``, ``$#``), asked once more if its ``ok`` never came.
+
+        A garbled byte on the line can eat the ``ok`` (grbl-sim does it under
+        load; a noisy USB cable can too); asking a read-only question again is
+        harmless, where a motion command must not be repeated.
+        """
+        try:
+            return self.command(line, timeout_s)
+        except GrblError as exc:
+            if "no answer" not in str(exc):
+                raise
+            self._buffer = b""
+            return self.command(line, timeout_s)
+
     # -------------------------------------------------------------- session
     def connect(self) -> None:
         """Reset, read ``$$`` and ``$I``, check them against the track, home if asked, set mm/absolute.
@@ -133,7 +148,7 @@ class GrblTrack:
     def inspect(self) -> None:
         """Reset and read the settings (``$$``) and build options (``$I``); nothing is checked."""
         self.reset()
-        for line in self.command("$$"):
+        for line in self.query("$$"):
             if line.startswith("$") and "=" in line:
                 key, value = line.split("=", 1)
                 self.settings[key] = value.split()[0]
@@ -163,7 +178,7 @@ class GrblTrack:
 
     def _build_options(self) -> str:
         """The compile-time option letters of ``$I`` (``[OPT:VZ,15,128]`` → ``"VZ"``)."""
-        for line in self.command("$I"):
+        for line in self.query("$I"):
             m = re.match(r"\[OPT:([A-Z+*]*)", line)
             if m:
                 return m.group(1)
@@ -271,7 +286,7 @@ class GrblTrack:
         machine position. (A reset selects G54.)
         """
         offsets: dict[str, tuple[float, ...]] = {}
-        for line in self.command("$#"):
+        for line in self.query("$#"):
             m = re.match(r"\[(G54|G92):([-0-9.,]+)", line)
             if m:
                 offsets[m.group(1)] = tuple(float(v) for v in m.group(2).split(","))
