@@ -21,6 +21,7 @@ from rlsar.devices.grbl_protocol import (
     STATE_HELP,
     GarbledStatus,
     GrblError,
+    NoReply,
     Status,
     open_serial,
     parse_status,
@@ -106,7 +107,7 @@ class GrblTrack:
         while True:
             reply = self._readline(timeout_s)
             if reply is None:
-                raise GrblError(f"grbl: no answer to {line!r} within {timeout_s} s")
+                raise NoReply(f"grbl: no answer to {line!r} within {timeout_s} s")
             self._check(reply)
             if reply == "ok":
                 return got
@@ -122,9 +123,7 @@ class GrblTrack:
         """
         try:
             return self.command(line, timeout_s)
-        except GrblError as exc:
-            if "no answer" not in str(exc):
-                raise
+        except NoReply:
             self._buffer = b""
             return self.command(line, timeout_s)
 

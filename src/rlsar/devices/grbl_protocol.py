@@ -52,6 +52,10 @@ class GrblError(TrackError):
     """grbl reported an error or an alarm, or stopped answering."""
 
 
+class NoReply(GrblError):
+    """A line's ``ok`` did not come within its timeout."""
+
+
 class GarbledStatus(GrblError):
     """A status report a noisy line garbled: skipped, and the status asked again."""
 
