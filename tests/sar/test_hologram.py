@@ -40,7 +40,7 @@ def test_noise_free_group_peaks_at_one_at_the_tag():
     phase = k * np.linalg.norm(pos - tag, axis=1) + 0.4
     groups = CoherentGroups(pos, phase, np.full(200, k), np.array([0, 200]))
     value = holograms_fast(tag[None, :], groups)
-    assert abs(value[0, 0]) / 200 == pytest.approx(1.0, abs=1e-9)
+    assert abs(value[0, 0]) / 200 == pytest.approx(1.0, abs=1e-5)  # single-precision kernel
 
 
 def _noisy_scan(rng, n=4000):

@@ -9,7 +9,7 @@ eq. 3.8), the likelihood of voxel v is
 with w_i = 1 for raw reads. The kernels return the complex sums S, so that a
 cluster that grows over several scans is updated by adding the new reads'
 sums. Two kernels pass the same tests: :func:`holograms_reference` (plain
-numpy) and :func:`holograms_fast` (numba, parallel over voxels).
+numpy) and :func:`holograms_fast` (numba, single precision, parallel over voxels).
 
 :func:`bin_reads` shrinks the work before the kernel: consecutive reads of one
 group whose antenna positions lie within a small fraction of λ are summed
@@ -102,17 +102,20 @@ def holograms_reference(points: np.ndarray, groups: CoherentGroups) -> np.ndarra
 
 
 def holograms_fast(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
-    """The sums of eq. 3.8, compiled with numba; equal to the reference to about 1e-11 per read."""
+    """The sums of eq. 3.8, compiled with numba in single precision (complex128 out).
+
+    Equal to the reference to about 1e-5 of the group's read count: the phase of
+    each term is off by about 1e-5 rad, against 0.087 rad of reader noise.
+    """
     if groups.n_groups == 0:
         return np.zeros((0, points.shape[0]), dtype=np.complex128)
-    pos = np.asarray(groups.positions, dtype=np.float64)
-    vox = np.asarray(points, dtype=np.float64)
+    f32 = np.float32
     return _holograms_numba(
-        *(np.ascontiguousarray(vox[:, i]) for i in range(3)),
-        *(np.ascontiguousarray(pos[:, i]) for i in range(3)),
-        np.ascontiguousarray(groups.phase_rad, dtype=np.float64),
-        np.ascontiguousarray(groups.wavenumber, dtype=np.float64),
-        np.ascontiguousarray(groups.weights(), dtype=np.float64),
+        *(np.ascontiguousarray(points[:, i], dtype=f32) for i in range(3)),
+        *(np.ascontiguousarray(groups.positions[:, i], dtype=f32) for i in range(3)),
+        np.ascontiguousarray(groups.phase_rad, dtype=f32),
+        np.ascontiguousarray(groups.wavenumber, dtype=f32),
+        np.ascontiguousarray(groups.weights(), dtype=f32),
         np.ascontiguousarray(groups.offsets, dtype=np.int64),
     )
 
@@ -183,18 +186,22 @@ def _bin_numba(pos, phase, wavenumber, weight, offsets, bin_m):  # pragma: no co
 
 KERNELS = {"reference": holograms_reference, "fast": holograms_fast}
 
-_TWO_PI = 2.0 * math.pi
-_INV_TWO_PI = 1.0 / _TWO_PI
+_TWO_PI = np.float32(2.0 * math.pi)
+_INV_TWO_PI = np.float32(1.0 / (2.0 * math.pi))
+_F = np.float32  # every constant of the kernel in single precision: a float64 literal would promote
 
 
 # The kernel walks blocks of ``_VOXEL_BLOCK`` voxels (in parallel), and within a
 # block each read against every voxel: the innermost loop runs over contiguous
 # voxel coordinate columns, so LLVM vectorises it whatever the group's length
 # (a hopping reader's groups hold a handful of rows each), and a block's
-# accumulators stay in the L1 cache. The sine and cosine are branch-free
-# (Taylor series on a quarter of the reduced angle, |u| <= pi/4, then two
-# double-angle steps) instead of math.sin/math.cos, which numba cannot
-# vectorise: about 8x faster than the libm calls and accurate to ~1e-11.
+# accumulators stay in the L1 cache. The arithmetic is single precision (twice
+# the SIMD lanes of double): the phase k|a - v| - phi is then off by about 1e-5
+# rad, four orders below the reader's phase noise (0.087 rad), and a block's
+# sums by about 1e-5 of N. The sine and cosine are branch-free (Taylor series on
+# a quarter of the reduced angle, |u| <= pi/4, then two double-angle steps)
+# instead of math.sin/math.cos, which numba cannot vectorise; the reduction uses
+# np.floor, which keeps float32 (math.floor returns an integer and promotes).
 _VOXEL_BLOCK = 256
 
 
@@ -208,8 +215,8 @@ def _holograms_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets)
         v0 = blk * _VOXEL_BLOCK
         v1 = min(n_vox, v0 + _VOXEL_BLOCK)
         bx, by, bz = vx[v0:v1], vy[v0:v1], vz[v0:v1]
-        re = np.empty(v1 - v0)
-        im = np.empty(v1 - v0)
+        re = np.empty(v1 - v0, dtype=np.float32)
+        im = np.empty(v1 - v0, dtype=np.float32)
         for g in range(n_groups):
             re[:] = 0.0
             im[:] = 0.0
@@ -221,15 +228,14 @@ def _holograms_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets)
                     dy = ay - by[v]
                     dz = az - bz[v]
                     t = k * math.sqrt(dx * dx + dy * dy + dz * dz) - phi
-                    t = t - _TWO_PI * math.floor(t * _INV_TWO_PI + 0.5)
-                    u = 0.25 * t
+                    t = t - _TWO_PI * np.floor(t * _INV_TWO_PI + _F(0.5))
+                    u = _F(0.25) * t
                     u2 = u * u
-                    s = u * (1.0 + u2 * (-1.0 / 6 + u2 * (1.0 / 120 + u2 * (
-                        -1.0 / 5040 + u2 * (1.0 / 362880 + u2 * (-1.0 / 39916800))))))
-                    c = 1.0 + u2 * (-0.5 + u2 * (1.0 / 24 + u2 * (-1.0 / 720 + u2 * (
-                        1.0 / 40320 + u2 * (-1.0 / 3628800 + u2 * (1.0 / 479001600))))))
-                    s, c = 2.0 * s * c, c * c - s * s
-                    s, c = 2.0 * s * c, c * c - s * s
+                    s = u * (_F(1.0) + u2 * (_F(-1.0 / 6) + u2 * (_F(1.0 / 120) + u2 * _F(-1.0 / 5040))))
+                    c = _F(1.0) + u2 * (_F(-0.5) + u2 * (_F(1.0 / 24) + u2 * (
+                        _F(-1.0 / 720) + u2 * _F(1.0 / 40320))))
+                    s, c = _F(2.0) * s * c, c * c - s * s
+                    s, c = _F(2.0) * s * c, c * c - s * s
                     re[v] += w * c
                     im[v] += w * s
             for v in range(v1 - v0):
