@@ -121,6 +121,11 @@ class Session:
         self._localized: dict[str, TagEstimate] = {}
 
     @property
+    def converged(self) -> int:
+        """Number of targets localized so far (they met eq. 3.13 and are frozen)."""
+        return sum(e.converged for e in self.estimates)
+
+    @property
     def all_converged(self) -> bool:
         """Whether every target meets eq. 3.13."""
         return bool(self.estimates) and all(e.converged for e in self.estimates)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from rlsar.config import Settings, load_settings
+from rlsar.errors import ConfigError
 from rlsar.planning.base import PlannerState
 from rlsar.planning.env import ScanEnv, scan_penalty
 from rlsar.planning.observation import action_to_setpoint, build_observation
@@ -102,3 +103,31 @@ def test_scene_pool_keeps_tau_init_scans_and_stays_deterministic():
         assert len({obs for obs, _ in runs}) == 1  # the kept τ_init state
         assert len({after for _, after in runs}) == len(runs)  # fresh reads after it
     assert episodes(7) == (first, kept)  # one seed, the same episodes
+
+
+def test_per_tag_reward_pays_the_success_reward_in_shares_as_tags_converge():
+    def episode(reward):
+        settings = load_settings("calibrated").replace("train", reward=reward)
+        env = ScanEnv(n_tags=8, max_steps=6, settings=settings)
+        env.reset(seed=4)
+        start, steps = env.session.converged, []
+        for action in ([-1, -1], [1, 1], [-1, 1], [1, -1], [0, 0], [-1, -1]):
+            _, r, term, trunc, _ = env.step(np.array(action, dtype=np.float32))
+            steps.append((r, env.session.converged, term, trunc))
+            if term or trunc:
+                break
+        return start, steps
+
+    start, thesis = episode("thesis")
+    same, shares = episode("per_tag")
+    assert same == start and len(shares) == len(thesis)
+    open_tags, before, localized_somewhere = 8 - start, start, False
+    for (r_thesis, n, term, trunc), (r_share, n2, term2, trunc2) in zip(thesis, shares, strict=True):
+        assert (n, term, trunc) == (n2, term2, trunc2)  # the reward never changes the episode
+        paid = (n - before) / open_tags - (1.0 if term else 0.0)
+        assert r_share - r_thesis == pytest.approx(paid, abs=1e-12)
+        localized_somewhere |= n > before
+        before = n
+    assert localized_somewhere and 0 < open_tags
+    with pytest.raises(ConfigError, match="train.reward"):
+        load_settings("calibrated").replace("train", reward="bonus")

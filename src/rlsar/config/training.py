@@ -8,6 +8,12 @@ hidden tags and the number of tags uniformly from the ranges below, so that
 one policy serves both simulator presets and any tag count. A range of one
 value, ``[x, x]``, fixes that quantity; an empty ``worlds`` uses the run's
 own configuration.
+
+``reward`` picks the terminal term of the training reward
+(:mod:`rlsar.planning.env`): ``"thesis"`` pays the success reward once, when
+every tag has converged (eq. 3.15); ``"per_tag"`` pays the same total in
+shares, one per tag as it converges, so that an episode that ends at the
+step limit still tells the policy which flights localized tags.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from rlsar.errors import ConfigError
 
 Span = tuple[float, float]
 NAMED_WORLDS = ("thesis", "calibrated", "realistic")
+REWARDS = ("thesis", "per_tag")
 
 
 @dataclass(frozen=True)
@@ -30,9 +37,13 @@ class TrainConfig:
     phase_noise_rad: Span = (0.05, 0.15)  # [rad] σ of the reported phase (3°–9°)
     rssi_noise_db: Span = (0.5, 2.0)  # [dB] σ of the reported RSSI
     hidden_share: Span = (0.0, 0.5)  # share of tags hidden in shelf compartments
+    reward: str = "thesis"  # "thesis": success reward at the end; "per_tag": shared per converged tag
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a range is empty or out of bounds."""
+        if self.reward not in REWARDS:
+            raise ConfigError(f"train.reward: must be one of {', '.join(REWARDS)}, "
+                              f"got {self.reward!r}")
         for world in self.worlds:
             if world not in NAMED_WORLDS and not world.endswith(".toml"):
                 raise ConfigError(f"train.worlds: {world!r} is neither one of "

@@ -10,6 +10,11 @@ of the step's scan (so an episode's return carries −α × total distance) plus
 β·min(−(1 − Δ/0.5 m), 0), which penalises scans shorter than 0.5 m; then
 +``SUCCESS_REWARD`` (1) when every tag is localized (``terminated``) or
 ``LIMIT_PENALTY`` (−1) when the step limit is reached first (``truncated``).
+With ``[train] reward = "per_tag"`` (a departure from the thesis) the
+success reward is paid in shares instead: each step earns
+``SUCCESS_REWARD`` × (tags it localized) / (tags still open after τ_init),
+so a fully localized episode earns the same total, and one that reaches
+the step limit (in the realistic preset most do) still earns its tags.
 
 With ``worlds`` (:class:`~rlsar.planning.worlds.TrainingWorlds`) each drawn
 scene also draws its world: configuration, read rate, noise, hidden share
@@ -99,6 +104,7 @@ class ScanEnv(gym.Env):
                                                 dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.session: Session | None = None
+        self._open_at_start = 1  # targets not yet localized after τ_init
 
     def _obs(self) -> np.ndarray:
         assert self.session is not None
@@ -124,6 +130,7 @@ class ScanEnv(gym.Env):
             fresh = np.random.default_rng(int(rng.integers(2**63)))
             self.session = kept.fork(kept.scanner.fork(fresh))
         self._stop_reporting_localized()
+        self._open_at_start = max(1, len(self.session.estimates) - self.session.converged)
         return self._obs(), {"distance_m": self.session.distance_m}
 
     def _keep(self, slot: int) -> Session:
@@ -171,14 +178,17 @@ class ScanEnv(gym.Env):
         """Scan to the action's setpoint; reward by eq. 3.15–3.16 plus the terminal terms."""
         s = self.session
         assert s is not None, "call reset() first"
+        before = s.converged
         event = s.advance(action_to_setpoint(action, s.settings))
         self._stop_reporting_localized()
         reward = -ALPHA * event.step_distance_m + BETA * scan_penalty(event.step_distance_m)
         terminated = s.all_converged
         truncated = s.truncated
-        if terminated:
+        if self.base_settings.train.reward == "per_tag":
+            reward += SUCCESS_REWARD * (s.converged - before) / self._open_at_start
+        elif terminated:
             reward += SUCCESS_REWARD
-        elif truncated:
+        if truncated:
             reward += LIMIT_PENALTY
         info = {"distance_m": s.distance_m, "converged": event.converged,
                 "preset": s.settings.sim.preset}
