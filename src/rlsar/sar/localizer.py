@@ -43,6 +43,7 @@ from rlsar.sar.preprocess import prepare
 JSON_DIGITS = 6  # decimals of positions [m], intervals [m] and DoP in JSON results (µm)
 
 BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
+_NOTHING = np.zeros(0)  # the previous w·P of a cluster counted for the first time (never read)
 
 
 @dataclass(frozen=True)
@@ -245,7 +246,7 @@ class Localizer:
         for c in counted:  # a new array each time: a fork shares the old one
             old, c.contribution = c.contribution, np.empty_like(state.hologram)
             c.weight = _count_cluster(c.total, c.n, c.contribution, state.hologram,
-                                      state.hologram if old is None else old, old is None)
+                                      _NOTHING if old is None else old, old is None)
             c.counted = True
             state.antenna_parts.extend(c.pending)
             c.pending = []
