@@ -11,6 +11,10 @@ cluster that grows over several scans is updated by adding the new reads'
 sums. Two kernels pass the same tests: :func:`holograms_reference` (plain
 numpy) and :func:`holograms_fast` (numba, single precision, parallel over voxels).
 
+:func:`count_cluster` and :func:`add_likelihood` turn a cluster's sum into its
+weighted eq. 3.8 likelihood inside eq. 3.9's global hologram, one compiled
+pass each.
+
 :func:`bin_reads` shrinks the work before the kernel: consecutive reads of one
 group whose antenna positions lie within a small fraction of λ are summed
 into one row (their phasor sum at their mean position, weight = its
@@ -182,6 +186,40 @@ def _bin_numba(pos, phase, wavenumber, weight, offsets, bin_m):  # pragma: no co
         out_offsets[g + 1] = m
     return out_pos[:m].copy(), out_phase[:m].copy(), out_k[:m].copy(), out_amp[:m].copy(), \
         out_offsets
+
+
+@numba.njit(cache=True, fastmath=True)
+def count_cluster(total, n, contribution, hologram, old, fresh):  # pragma: no cover - jitted
+    """One cluster into P_m in two passes: P = |S|/n (eq. 3.8), w = max P, P_m += w·P (eq. 3.9).
+
+    ``contribution`` receives the new w·P; the cluster's previous one, ``old``,
+    is taken out of ``hologram`` unless ``fresh``. Returns w.
+    """
+    peak = 0.0
+    for v in range(total.shape[0]):
+        contribution[v] = _modulus(total[v])
+        peak = max(peak, contribution[v])
+    w = peak / n
+    scale = w / n
+    for v in range(total.shape[0]):
+        contribution[v] *= scale
+        if not fresh:
+            hologram[v] -= old[v]
+        hologram[v] += contribution[v]
+    return w
+
+
+@numba.njit(cache=True, fastmath=True)
+def add_likelihood(out, sums, scale):  # pragma: no cover - jitted
+    """``out += scale · |sums|``: a cluster's weighted eq. 3.8 likelihood, without temporaries."""
+    for v in range(out.shape[0]):
+        out[v] += scale * _modulus(sums[v])
+
+
+@numba.njit(inline="always")
+def _modulus(z):  # pragma: no cover - jitted
+    """|z| as sqrt(re² + im²), which vectorises (complex abs is a scalar hypot call)."""
+    return math.sqrt(z.real * z.real + z.imag * z.imag)
 
 
 KERNELS = {"reference": holograms_reference, "fast": holograms_fast}

@@ -23,7 +23,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numba
 import numpy as np
 
 from rlsar.config import SPEED_OF_LIGHT, Settings
@@ -37,7 +36,7 @@ from rlsar.sar.confidence import (
     voxel_box,
 )
 from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey
-from rlsar.sar.hologram import KERNELS, VoxelGrid, bin_reads
+from rlsar.sar.hologram import KERNELS, VoxelGrid, add_likelihood, bin_reads, count_cluster
 from rlsar.sar.preprocess import prepare
 
 JSON_DIGITS = 6  # decimals of positions [m], intervals [m] and DoP in JSON results (µm)
@@ -245,8 +244,8 @@ class Localizer:
         """Put clusters at or above the minimum read count into P_m (eq. 3.8-3.9)."""
         for c in counted:  # a new array each time: a fork shares the old one
             old, c.contribution = c.contribution, np.empty_like(state.hologram)
-            c.weight = _count_cluster(c.total, c.n, c.contribution, state.hologram,
-                                      _NOTHING if old is None else old, old is None)
+            c.weight = count_cluster(c.total, c.n, c.contribution, state.hologram,
+                                     _NOTHING if old is None else old, old is None)
             c.counted = True
             state.antenna_parts.extend(c.pending)
             c.pending = []
@@ -368,39 +367,6 @@ class Localizer:
                 c.fine_parts = len(c.parts)
         total = np.zeros(fine.shape[0])
         for c in counted:  # eq. 3.9 on the fine grid, each cluster at its own weight
-            _add_likelihood(total, c.fine, c.weight / c.n)
+            add_likelihood(total, c.fine, c.weight / c.n)
         return fine[int(np.argmax(total))]
 
-
-@numba.njit(cache=True, fastmath=True)
-def _count_cluster(total, n, contribution, hologram, old, fresh):  # pragma: no cover - jitted
-    """One cluster into P_m in two passes: P = |S|/n (eq. 3.8), w = max P, P_m += w·P (eq. 3.9).
-
-    ``contribution`` receives the new w·P; the cluster's previous one, ``old``,
-    is taken out of ``hologram`` unless ``fresh``. Returns w.
-    """
-    peak = 0.0
-    for v in range(total.shape[0]):
-        contribution[v] = _modulus(total[v])
-        peak = max(peak, contribution[v])
-    w = peak / n
-    scale = w / n
-    for v in range(total.shape[0]):
-        contribution[v] *= scale
-        if not fresh:
-            hologram[v] -= old[v]
-        hologram[v] += contribution[v]
-    return w
-
-
-@numba.njit(cache=True, fastmath=True)
-def _add_likelihood(out, sums, scale):  # pragma: no cover - jitted
-    """``out += scale · |sums|``: a cluster's weighted eq. 3.8 likelihood, without temporaries."""
-    for v in range(out.shape[0]):
-        out[v] += scale * _modulus(sums[v])
-
-
-@numba.njit(inline="always")
-def _modulus(z):  # pragma: no cover - jitted
-    """|z| as sqrt(re² + im²), which vectorises (complex abs is a scalar hypot call)."""
-    return math.sqrt(z.real * z.real + z.imag * z.imag)
