@@ -104,16 +104,37 @@ class CoherentGroups:
         )
 
     @staticmethod
-    def concat_merged(runs: list[list[CoherentGroups]]) -> CoherentGroups:
-        """One group per run, holding every row of that run's tables."""
-        flat = CoherentGroups.concat([p for run in runs for p in run])
-        lengths = [sum(p.n_reads for p in run) for run in runs]
-        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-        keys = tuple(run[0].keys[0] if run and run[0].keys else ("", 0, 0) for run in runs)
-        return CoherentGroups(flat.positions, flat.phase_rad, flat.wavenumber, offsets, keys,
-                              np.zeros(len(runs), dtype=bool), flat.amplitude)
+    def from_row_ranges(runs: list[list[RowRange]]) -> CoherentGroups:
+        """One group per run, holding the rows of that run's ranges in order."""
+        pos: list[np.ndarray] = []
+        phase: list[np.ndarray] = []
+        k: list[np.ndarray] = []
+        weight: list[np.ndarray] = []
+        lengths = []
+        plain = all(table.amplitude is None for run in runs for table, _, _ in run)
+        for run in runs:
+            n = 0
+            for table, a, b in run:
+                pos.append(table.positions[a:b])
+                phase.append(table.phase_rad[a:b])
+                k.append(table.wavenumber[a:b])
+                if not plain:
+                    weight.append(table.weights()[a:b])
+                n += b - a
+            lengths.append(n)
+        if not pos:
+            return CoherentGroups.empty()
+        offsets = np.zeros(len(runs) + 1, dtype=np.int64)
+        np.cumsum(lengths, out=offsets[1:])
+        amplitude = None if plain else np.concatenate(weight)
+        return CoherentGroups(np.concatenate(pos), np.concatenate(phase), np.concatenate(k),
+                              offsets, continues=np.zeros(len(runs), dtype=bool),
+                              amplitude=amplitude)
 
     @classmethod
     def empty(cls) -> CoherentGroups:
         """No groups at all."""
         return cls(np.zeros((0, 3)), np.zeros(0), np.zeros(0), np.zeros(1, dtype=np.int64))
+
+
+RowRange = tuple[CoherentGroups, int, int]  # rows a:b of one table

@@ -11,9 +11,9 @@ cluster that grows over several scans is updated by adding the new reads'
 sums. Two kernels pass the same tests: :func:`holograms_reference` (plain
 numpy) and :func:`holograms_fast` (numba, single precision, parallel over voxels).
 
-:func:`count_cluster` and :func:`add_likelihood` turn a cluster's sum into its
-weighted eq. 3.8 likelihood inside eq. 3.9's global hologram, one compiled
-pass each.
+:func:`grow_cluster` and :func:`add_likelihood` turn a cluster's sum into its
+weighted eq. 3.8 likelihood inside eq. 3.9's global hologram, in compiled
+passes without temporaries.
 
 :func:`bin_reads` shrinks the work before the kernel: consecutive reads of one
 group whose antenna positions lie within a small fraction of λ are summed
@@ -189,24 +189,33 @@ def _bin_numba(pos, phase, wavenumber, weight, offsets, bin_m):  # pragma: no co
 
 
 @numba.njit(cache=True, fastmath=True)
-def count_cluster(total, n, contribution, hologram, old, fresh):  # pragma: no cover - jitted
-    """One cluster into P_m in two passes: P = |S|/n (eq. 3.8), w = max P, P_m += w·P (eq. 3.9).
+def grow_cluster(total, new_sum, has_new, n, hologram, old_scale, counted):  # pragma: no cover - jitted
+    """A cluster's share of P_m, put in or renewed in two passes (eq. 3.8-3.9).
 
-    ``contribution`` receives the new w·P; the cluster's previous one, ``old``,
-    is taken out of ``hologram`` unless ``fresh``. Returns w.
+    The cluster's S is ``total`` (plus ``new_sum`` when ``has_new``, which is
+    then added in place); its n reads give P = |S|/n, w = max P, and its share
+    w·P = (w/n)·|S|. If ``counted``, the old share, ``old_scale``·|S_old|, is
+    first taken out of ``hologram``: it is recomputed from the old sum, so no
+    voxel-sized copy of it is kept. Returns (w, w/n).
     """
-    peak = 0.0
-    for v in range(total.shape[0]):
-        contribution[v] = _modulus(total[v])
-        peak = max(peak, contribution[v])
+    peak = 0.0  # the largest |S|², one square root after the loop
+    if has_new:
+        for v in range(total.shape[0]):
+            peak = max(peak, _squared_modulus(total[v] + new_sum[v]))
+    else:
+        for v in range(total.shape[0]):
+            peak = max(peak, _squared_modulus(total[v]))
+    peak = math.sqrt(peak)
     w = peak / n
     scale = w / n
     for v in range(total.shape[0]):
-        contribution[v] *= scale
-        if not fresh:
-            hologram[v] -= old[v]
-        hologram[v] += contribution[v]
-    return w
+        t = total[v]
+        share = -old_scale * _modulus(t) if counted else 0.0
+        if has_new:
+            t += new_sum[v]
+            total[v] = t
+        hologram[v] += share + scale * _modulus(t)
+    return w, scale
 
 
 @numba.njit(cache=True, fastmath=True)
@@ -214,6 +223,11 @@ def add_likelihood(out, sums, scale):  # pragma: no cover - jitted
     """``out += scale · |sums|``: a cluster's weighted eq. 3.8 likelihood, without temporaries."""
     for v in range(out.shape[0]):
         out[v] += scale * _modulus(sums[v])
+
+
+@numba.njit(inline="always")
+def _squared_modulus(z):  # pragma: no cover - jitted
+    return z.real * z.real + z.imag * z.imag
 
 
 @numba.njit(inline="always")

@@ -10,8 +10,9 @@ Clusters that may continue into the next scan stay *open*: the localizer
 keeps their complex sum S (eq. 3.8) and read count, and when new reads extend
 one, its old weighted hologram is taken out of P_m and the new one put in,
 so the result equals clustering the whole session at once. Memory per tag is
-one float64 hologram (8 B × voxels) plus, per open cluster, a complex sum and
-its weighted hologram (24 B × voxels), plus 24 B per used read for the DoP.
+one float64 hologram (8 B × voxels) plus, per open cluster, its complex sum
+(16 B × voxels; its share of P_m is recomputed from it), plus 24 B per used
+read for the DoP.
 """
 
 from __future__ import annotations
@@ -35,14 +36,14 @@ from rlsar.sar.confidence import (
     region_sizes,
     voxel_box,
 )
-from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey
-from rlsar.sar.hologram import KERNELS, VoxelGrid, add_likelihood, bin_reads, count_cluster
+from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey, RowRange
+from rlsar.sar.hologram import KERNELS, VoxelGrid, add_likelihood, bin_reads, grow_cluster
 from rlsar.sar.preprocess import prepare
 
 JSON_DIGITS = 6  # decimals of positions [m], intervals [m] and DoP in JSON results (µm)
 
 BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
-_NOTHING = np.zeros(0)  # the previous w·P of a cluster counted for the first time (never read)
+_NO_SUM = np.zeros(0, dtype=np.complex128)  # no new reads to add to a cluster's sum (never read)
 
 
 @dataclass(frozen=True)
@@ -92,14 +93,14 @@ class TagEstimate:
 
 @dataclass
 class _Cluster:
-    """A cluster that may still grow: its complex sum, read count and current contribution."""
+    """A cluster that may still grow: its complex sum, read count and share of P_m."""
 
     total: np.ndarray | None  # S of eq. 3.8, complex (M,); None once closed
     n: int
-    contribution: np.ndarray | None = None  # w · P of eq. 3.9 while open and counted, (M,)
     pending: list[np.ndarray] = field(default_factory=list)  # antenna rows not yet counted
-    parts: list[CoherentGroups] = field(default_factory=list)  # reads, kept for refinement
+    parts: list[RowRange] = field(default_factory=list)  # its reads, kept for refinement
     weight: float = 0.0  # w of eq. 3.9 (its maximum), while counted
+    scale: float = 0.0  # w / n at the last count: the cluster adds scale·|S| to P_m
     counted: bool = False  # it has reached the minimum read count and is in P_m
     fine: np.ndarray | None = None  # S of eq. 3.8 on the refinement grid, over parts[:fine_parts]
     fine_parts: int = 0
@@ -108,9 +109,10 @@ class _Cluster:
         """No read can extend it any more: keep only what the refinement needs.
 
         A hopping reader leaves hundreds of closed clusters per tag; their
-        voxel-sized sums were most of a realistic session's memory.
+        voxel-sized sums were most of a realistic session's memory. Its share
+        of P_m stays as it was last counted.
         """
-        self.total = self.contribution = None
+        self.total = None
         self.pending = []
 
 
@@ -213,42 +215,51 @@ class Localizer:
         sums = self._kernel(self.points, bin_reads(groups, self._bin_m))
         minimum = self.settings.sar.min_cluster_reads
         refine = self.settings.sar.refine
-        counted: list[_Cluster] = []
+        offsets = groups.offsets.tolist()
+        continues = groups.continues.tolist()
         ended: list[_Cluster] = []
         for g, key in enumerate(groups.keys):
-            a, b = int(groups.offsets[g]), int(groups.offsets[g + 1])
-            cluster = state.open.get(key) if groups.continues[g] else None
+            a, b = offsets[g], offsets[g + 1]
+            cluster = state.open.get(key) if continues[g] else None
             if cluster is None:
-                if key in state.open:  # this key's open cluster ends where the new one starts
-                    ended.append(state.open[key])
-                cluster = _Cluster(sums[g].copy(), 0)
+                previous = state.open.get(key)
+                if previous is not None:  # this key's open cluster ends where the new one starts
+                    ended.append(previous)
+                cluster = _Cluster(sums[g].copy(), b - a, [groups.positions[a:b]])
+                state.open[key] = cluster
                 if refine:
                     state.refine_clusters.append(cluster)
+                if cluster.n >= minimum:
+                    self._count(state, cluster, None)
             else:
-                assert cluster.total is not None
-                cluster.total += sums[g]
-            cluster.n += b - a
-            cluster.pending.append(groups.positions[a:b])
+                cluster.n += b - a
+                cluster.pending.append(groups.positions[a:b])
+                if cluster.counted:
+                    self._count(state, cluster, sums[g])
+                else:
+                    assert cluster.total is not None
+                    cluster.total += sums[g]
+                    if cluster.n >= minimum:
+                        self._count(state, cluster, None)
             if refine:
-                cluster.parts.append(groups.group(g))
-            state.open[key] = cluster
-            if cluster.n >= minimum:
-                counted.append(cluster)
-        if counted:
-            self._count(state, counted)
+                cluster.parts.append((groups, a, b))
         for c in ended:  # after counting: a cluster may end in the batch that counted it
             c.close()
 
     @staticmethod
-    def _count(state: _TagState, counted: list[_Cluster]) -> None:
-        """Put clusters at or above the minimum read count into P_m (eq. 3.8-3.9)."""
-        for c in counted:  # a new array each time: a fork shares the old one
-            old, c.contribution = c.contribution, np.empty_like(state.hologram)
-            c.weight = count_cluster(c.total, c.n, c.contribution, state.hologram,
-                                     _NOTHING if old is None else old, old is None)
-            c.counted = True
-            state.antenna_parts.extend(c.pending)
-            c.pending = []
+    def _count(state: _TagState, c: _Cluster, new_sum: np.ndarray | None) -> None:
+        """Put a cluster at or above the minimum read count into P_m, or update it (eq. 3.8-3.9).
+
+        ``new_sum`` holds the new reads' S when they have not been added to
+        the cluster's sum yet (then its old share is taken out first).
+        """
+        assert c.total is not None
+        c.weight, c.scale = grow_cluster(c.total, _NO_SUM if new_sum is None else new_sum,
+                                         new_sum is not None, c.n, state.hologram, c.scale,
+                                         c.counted)
+        c.counted = True
+        state.antenna_parts.extend(c.pending)
+        c.pending = []
 
     def _close_far_clusters(self, log: ScanLog) -> None:
         """Forget open clusters the antenna has left: no later read can continue them."""
@@ -293,10 +304,8 @@ class Localizer:
             for c in clusters.values():
                 total += 0 if c.total is None else c.total.nbytes
                 total += sum(p.nbytes for p in c.pending)
-                total += 0 if c.contribution is None else c.contribution.nbytes
                 total += 0 if c.fine is None else c.fine.nbytes
-                total += sum(p.positions.nbytes + p.phase_rad.nbytes + p.wavenumber.nbytes
-                             for p in c.parts)
+                total += sum(b - a for _, a, b in c.parts) * 40  # position, phase, wavenumber
         return total
 
     def hologram(self, epc: str) -> np.ndarray:
@@ -360,7 +369,7 @@ class Localizer:
                 c.fine, c.fine_parts = None, 0
         behind = [c for c in counted if c.fine_parts < len(c.parts)]
         if behind:
-            new = CoherentGroups.concat_merged([c.parts[c.fine_parts:] for c in behind])
+            new = CoherentGroups.from_row_ranges([c.parts[c.fine_parts:] for c in behind])
             sums = self._kernel(fine, bin_reads(new, self._bin_m))
             for c, s in zip(behind, sums, strict=True):
                 c.fine = s if c.fine is None else c.fine + s

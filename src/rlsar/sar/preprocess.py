@@ -292,13 +292,11 @@ def _tag_groups(rows: _SortedRows, seg: _Segments, keys: list[GroupKey], continu
 
 def _open_tails(rows: _SortedRows, seg: _Segments, keys: list[GroupKey]) -> dict[GroupKey, ClusterTail]:
     """The last read of every key: where its cluster may go on in the next scan."""
-    last_of_key = np.append(rows.key_change[1:], True)
-    return {
-        keys[np.searchsorted(seg.starts, i, side="right") - 1]: ClusterTail(
-            (float(rows.xy[i, 0]), float(rows.xy[i, 1])), float(seg.compare[i]),
-            float(seg.max_gap[i]))
-        for i in np.flatnonzero(last_of_key)
-    }
+    last = np.flatnonzero(np.append(rows.key_change[1:], True))
+    group = (np.searchsorted(seg.starts, last, side="right") - 1).tolist()
+    xy, compare, gap = rows.xy[last].tolist(), seg.compare[last].tolist(), seg.max_gap[last].tolist()
+    return {keys[g]: ClusterTail((p[0], p[1]), c, m)
+            for g, p, c, m in zip(group, xy, compare, gap, strict=True)}
 
 
 def prepare(
