@@ -26,6 +26,12 @@ def test_a_2000_step_training_saves_a_policy_that_loads_and_acts(tmp_path):
     meta = json.loads((tmp_path / "policy.json").read_text())
     assert meta["observation_version"] == OBSERVATION_VERSION and meta["timesteps"] == 2000
     assert (tmp_path / "learning_curve.png").stat().st_size > 10_000
+    checkpoints = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert checkpoints == ["policy_1000_steps.json", "policy_1000_steps.zip",
+                           "policy_2000_steps.json", "policy_2000_steps.zip"]
+    half = tmp_path / "checkpoints" / "policy_1000_steps.zip"  # a run cut short flies and goes on
+    assert json.loads(half.with_suffix(".json").read_text())["timesteps"] == 1000
+    assert run_episode(TINY, FAST, f"ppo:{half}", seed=0, max_steps=2).result.steps >= 1
     planner = make_planner(f"ppo:{path}")
     ep = run_episode(TINY, FAST, f"ppo:{path}", seed=0, max_steps=3)
     assert ep.result.steps >= 1 and all(p is not None for p in ep.errors()[:, 0])

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -28,4 +31,32 @@ class ProgressCallback(BaseCallback):
                 self.curve.append((self.num_timesteps, float(episode["r"]), float(episode["l"])))
         if self.progress is not None:
             self.progress(self.num_timesteps, self.total)
+        return True
+
+
+class PolicyCheckpoints(BaseCallback):
+    """Saves the policy every ``every`` interactions as ``policy_N_steps.zip`` with its ``.json``.
+
+    Each checkpoint flies as ``ppo:PATH`` and starts a new training with
+    ``--init-from``, so a training cut short loses at most ``every`` interactions.
+
+    Args:
+        folder: where the checkpoints go.
+        every: interactions between checkpoints (all workers together).
+        meta: the ``policy.json`` content; ``timesteps`` is set to the checkpoint's count.
+    """
+
+    def __init__(self, folder: Path, every: int, meta: dict[str, Any]) -> None:
+        super().__init__()
+        self.folder, self.every, self.meta = folder, every, meta
+        self._next = every
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self._next += self.every
+            self.folder.mkdir(parents=True, exist_ok=True)
+            path = self.folder / f"policy_{self.num_timesteps}_steps.zip"
+            self.model.save(path)
+            meta = {**self.meta, "timesteps": self.num_timesteps}
+            path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
         return True

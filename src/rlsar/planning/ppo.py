@@ -36,6 +36,7 @@ from rlsar.workers import single_threaded_children
 SHIPPED_POLICY = Path(__file__).resolve().parent.parent / "data" / "policy.zip"
 MINIBATCH = 64  # thesis §4.2
 DEFAULT_SCENE_POOL = 256  # drawn scenes kept per training worker
+CHECKPOINTS = "checkpoints"  # folder of a training's intermediate policies, under its output
 
 
 def _sb3() -> Any:
@@ -85,14 +86,17 @@ def train(
     Each of the ``envs`` worker processes keeps ``scene_pool`` drawn scenes with
     their τ_init scans (:class:`~rlsar.planning.env.ScanEnv`) and runs its
     hologram kernel on one thread, so that the workers share the cores
-    instead of competing for them. Evaluation uses fresh scenes. ``init_from``
-    starts from a trained policy's weights (:func:`warm_start`).
+    instead of competing for them. Evaluation uses fresh scenes. Every
+    ``eval_every`` interactions the policy is also saved under
+    ``out/checkpoints/`` (:class:`~rlsar.planning.callbacks.PolicyCheckpoints`),
+    so that a training cut short goes on from there. ``init_from`` starts from a trained policy's
+    weights (:func:`warm_start`).
     """
     sb3 = _sb3()
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from rlsar.planning.callbacks import ProgressCallback
+    from rlsar.planning.callbacks import PolicyCheckpoints, ProgressCallback
 
     settings = settings or load_settings("calibrated")
     out = Path(out)
@@ -105,11 +109,18 @@ def train(
         vec = DummyVecEnv(makers)
     vec.seed(seed)
     recorder = ProgressCallback(timesteps, progress)
+    meta = {"observation_version": OBSERVATION_VERSION, "n_tags": N_TAGS,
+            "timesteps": timesteps, "envs": envs, "seed": seed, "max_steps": max_steps,
+            "scene_pool": scene_pool, "n_steps": n_steps,
+            "init_from": None if init_from is None else Path(init_from).name,
+            "scene": None if scene is None else scene.extra.get("name", "fixed"),
+            "settings": settings_to_dict(settings)}
     eval_env = DummyVecEnv([_make_env(scene, settings, max_steps, seed + 10_000)])
     callbacks = CallbackList([
         recorder,
         EvalCallback(eval_env, n_eval_episodes=3, eval_freq=max(1, eval_every // envs),
                      log_path=str(out), deterministic=True, verbose=0),
+        PolicyCheckpoints(out / CHECKPOINTS, eval_every, meta),
     ])
     import torch
 
@@ -124,12 +135,6 @@ def train(
     model.save(out / "policy.zip")
     vec.close()
     eval_env.close()
-    meta = {"observation_version": OBSERVATION_VERSION, "n_tags": N_TAGS,
-            "timesteps": timesteps, "envs": envs, "seed": seed, "max_steps": max_steps,
-            "scene_pool": scene_pool, "n_steps": n_steps,
-            "init_from": None if init_from is None else Path(init_from).name,
-            "scene": None if scene is None else scene.extra.get("name", "fixed"),
-            "settings": settings_to_dict(settings)}
     (out / "policy.json").write_text(json.dumps(meta, indent=2) + "\n")
     _learning_curve(recorder.curve, out / "learning_curve.png")
     return out / "policy.zip"
