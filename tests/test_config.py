@@ -40,6 +40,7 @@ def test_partial_file_keeps_other_defaults(tmp_path):
         ('[sar]\ncombine = "all"\n', "sar.combine"),
         ("[sar]\nrefine = 1\n", "sar.refine"),
         ("[convergence]\ndop = 0\n", "convergence.dop"),
+        ("[convergence]\npatience = -1\n", "convergence.patience"),
         ("[sar]\nmin_cluster_reads = 2.5\n", "sar.min_cluster_reads"),
         ("[grid\n", "not valid TOML"),
     ],

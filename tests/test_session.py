@@ -30,6 +30,25 @@ def test_session_stops_at_the_step_limit_otherwise():
     assert all(e.position is not None for e in ep.result.estimates)  # last estimates stand
 
 
+def test_with_patience_the_session_gives_up_on_a_tag_it_cannot_read():
+    from rlsar.planning.registry import make_planner
+
+    settings = Settings().replace("convergence", dop=0.2)  # A1 and B2 converge, GHOST is never read
+    ends = {}
+    for patience in (0, 2):
+        s = settings.replace("convergence", patience=patience)
+        session = Session(SimScanner(TINY, s, rng=np.random.default_rng(1)), s,
+                          targets=["A1", "B2", "GHOST"], max_steps=12)
+        result = session.run(make_planner("random"), rng=np.random.default_rng(2))
+        counts = [sum(e.converged for e in ev.estimates) for ev in result.events]
+        assert counts[-1] == 2 and not result.all_converged and session.truncated
+        last_progress = counts.index(2)
+        ends[patience] = (result.steps, last_progress)
+    assert ends[0][0] == 12  # no patience: flies to the step limit
+    steps, last_progress = ends[2]
+    assert last_progress < 10 and steps == last_progress + 2  # two scans localized nothing new: stop
+
+
 def test_total_distance_is_the_geometric_length_flown():
     ep = run_episode(TINY, Settings(), "random", seed=2, max_steps=4)
     pts = [ep.result.events[0].path[0]] + [p for e in ep.result.events for p in e.path[1:]]

@@ -3,7 +3,10 @@
 A :class:`Session` scans τ_init (thesis footnote 2), then asks its planner
 for one setpoint per step and scans the straight segment there with the
 reader on, until every target meets eq. 3.13 or the step limit is reached
-(then the last estimates stand, §6.1). A target that meets eq. 3.13 is
+(then the last estimates stand, §6.1), or, with ``[convergence] patience``
+K > 0, until K planner scans in a row have localized no new target (the
+rest are given up: a tag behind metal or out of reach would otherwise keep
+the antenna flying to the step limit). A target that meets eq. 3.13 is
 localized: its flag L_f (eq. 3.14) stays set and the estimate that met the
 criteria is its result, even if later reads widen its interval. It works with any :class:`Scanner`
 (simulator, hardware, edge link) and any planner, and knows nothing else
@@ -119,6 +122,7 @@ class Session:
         self.steps = 0
         self.started = False
         self._localized: dict[str, TagEstimate] = {}
+        self._last_progress = 0  # the last step that localized a target (τ_init is step 0)
 
     @property
     def converged(self) -> int:
@@ -131,14 +135,23 @@ class Session:
         return bool(self.estimates) and all(e.converged for e in self.estimates)
 
     @property
+    def gave_up(self) -> bool:
+        """``[convergence] patience`` planner scans in a row have localized no new target."""
+        patience = self.settings.convergence.patience
+        return (self.started and patience > 0 and not self.all_converged
+                and self.steps - self._last_progress >= patience)
+
+    @property
     def truncated(self) -> bool:
-        """The step limit is reached before every target converged (gymnasium's ``truncated``)."""
-        return self.started and not self.all_converged and self.steps >= self.max_steps
+        """It ended before every target converged: step limit or patience (gymnasium's ``truncated``)."""
+        return (self.started and not self.all_converged
+                and (self.steps >= self.max_steps or self.gave_up))
 
     @property
     def done(self) -> bool:
-        """Every target converged, or the step limit is reached."""
-        return self.started and (self.all_converged or self.steps >= self.max_steps)
+        """Every target converged, the step limit is reached, or the session gave up."""
+        return self.started and (self.all_converged or self.steps >= self.max_steps
+                                 or self.gave_up)
 
     def state(self) -> PlannerState:
         """What the planner sees now."""
@@ -200,6 +213,7 @@ class Session:
             if e.converged and e.epc not in self._localized:
                 self._localized[e.epc] = e
                 self.localizer.freeze(e.epc)  # localized: later reads cannot change its result
+                self._last_progress = step
         self.estimates = tuple(self._localized.get(e.epc, e) for e in current)
         event = StepEvent(step, tuple(trajectory), path, log, self.estimates, self.distance_m,
                           length)

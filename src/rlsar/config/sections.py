@@ -203,12 +203,16 @@ class ConvergenceConfig:
     cz: float = 0.6  # [m]
     dop: float = 0.008  # [1]
     box: str = "interval"  # what cx, cy, cz bound: "interval" (the thesis) or "region" (honest)
+    patience: int = 0  # planner scans in a row without a newly localized tag that end the session (0: never)
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
         for key in ("cx", "cy", "cz", "dop"):
             _positive(f"convergence.{key}", getattr(self, key))
         _choice("convergence.box", self.box, ("interval", "region"))
+        if isinstance(self.patience, bool) or not isinstance(self.patience, int) or self.patience < 0:
+            raise ConfigError(f"convergence.patience: must be a whole number of scans >= 0, "
+                              f"got {self.patience!r}")
 
 
 @dataclass(frozen=True)
