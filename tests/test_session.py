@@ -168,3 +168,33 @@ def test_a_fork_is_independent_and_equals_a_deep_copy(preset):
         for epc in scene.epcs:
             np.testing.assert_array_equal(s.localizer.hologram(epc),
                                           reference.localizer.hologram(epc))
+
+
+def test_a_detached_fork_scanning_a_model_leaves_the_session_as_it_was():
+    """The lookahead planner's what-ifs: reads of a model scene, other phases, other channels."""
+    import copy
+
+    from rlsar.config import load_settings
+    from rlsar.records import Scene, SceneTag
+    from rlsar.sim.scene import random_scene, settings_for_scene
+
+    rng = np.random.default_rng(4)
+    scene = random_scene(8, rng=rng)
+    settings = settings_for_scene(load_settings("realistic").replace("sim", read_rate_hz=100.0), scene)
+    session = Session(SimScanner(scene, settings, rng=rng), settings, targets=scene.epcs,
+                      keep_events=False)
+    session.begin()
+    reference = copy.deepcopy(session)
+    located = [e for e in session.estimates if e.position is not None and not e.converged]
+    model = Scene(tuple(SceneTag(e.epc, *e.position) for e in located))
+    imagined = session.fork(SimScanner(model, settings, rng=np.random.default_rng(9),
+                                       start=session.scanner.position), detached=True)
+    # no cluster is left open for the model's reads to continue: they start their own
+    assert not imagined.localizer._tails and not any(s.open for s in imagined.localizer._tags.values())
+    assert any(s.open for s in session.localizer._tags.values())
+    imagined.advance((2.5, 1.5))
+    for s in (session, reference):
+        s.advance((0.5, 1.0))
+    assert session.estimates == reference.estimates
+    for epc in scene.epcs:
+        np.testing.assert_array_equal(session.localizer.hologram(epc), reference.localizer.hologram(epc))

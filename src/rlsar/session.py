@@ -24,7 +24,7 @@ import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.errors import RlsarError
-from rlsar.planning.base import Planner, PlannerState
+from rlsar.planning.base import Planner, PlannerState, SessionAwarePlanner
 from rlsar.planning.paths import tau_init
 from rlsar.records import Move, ScanLog, path_length_m
 from rlsar.sar.localizer import Localizer, TagEstimate
@@ -158,15 +158,17 @@ class Session:
         return PlannerState(self.estimates, self.scanner.position, self.distance_m, self.steps,
                             self.settings, self.max_steps)
 
-    def fork(self, scanner: Scanner) -> Session:
+    def fork(self, scanner: Scanner, *, detached: bool = False) -> Session:
         """An independent copy of the session as it stands, scanning with ``scanner``.
 
         The copy tells no listener and keeps no events: the training env's and
-        the hindsight bound's what-ifs (:meth:`Localizer.fork`).
+        the hindsight bound's what-ifs (:meth:`Localizer.fork`). ``detached``:
+        ``scanner`` is not the one that made the reads so far (a model), so its
+        reads start clusters of their own.
         """
         twin = copy.copy(self)
         twin.scanner = scanner
-        twin.localizer = self.localizer.fork()
+        twin.localizer = self.localizer.fork(detached=detached)
         twin.listeners, twin.events, twin.keep_events = [], [], False
         twin._localized = dict(self._localized)
         return twin
@@ -189,7 +191,13 @@ class Session:
         return self._scan([move], step=self.steps)
 
     def run(self, planner: Planner, *, rng: np.random.Generator) -> SessionResult:
-        """The whole loop: τ_init, then planner steps until done."""
+        """The whole loop: τ_init, then planner steps until done.
+
+        A planner that plans on the session itself (``attach``: the hindsight
+        bound, the lookahead planner) is given it first.
+        """
+        if isinstance(planner, SessionAwarePlanner):
+            planner.attach(self)
         planner.reset(self.settings, rng=rng)
         if not self.started:
             self.begin()

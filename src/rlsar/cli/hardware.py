@@ -126,7 +126,7 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     if scene is not None:  # the configuration bounds the real track, whatever the scene says
         settings = settings_on_a_real_track(settings, scene)
     chosen = make_planner(planner)
-    if isinstance(chosen, SessionAwarePlanner):
+    if isinstance(chosen, SessionAwarePlanner) and getattr(chosen, "simulation_only", True):
         raise click.BadParameter(f"{planner}: knows the scene and the reader's randomness, so it runs "
                                  f"in the simulator only (rlsar simulate, rlsar evaluate)",
                                  param_hint="--planner")

@@ -11,7 +11,6 @@ import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.errors import InputDataError
-from rlsar.planning.base import SessionAwarePlanner
 from rlsar.planning.registry import make_planner
 from rlsar.records import Scene, read_scene, write_scan_dir
 from rlsar.sar.localizer import TagEstimate
@@ -107,8 +106,6 @@ def run_episode(
                       listeners=listeners, keep_events=keep_events or record is not None)
     if session_hook is not None:
         session_hook(session)
-    if isinstance(planner, SessionAwarePlanner):  # the hindsight bound sees the session itself
-        planner.attach(session)
     result = session.run(planner, rng=np.random.default_rng(planner_seed))
     if record is not None:
         write_scan_dir(record, result.log(), result.trajectory(), scene)

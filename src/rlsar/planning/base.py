@@ -48,7 +48,11 @@ class Planner(Protocol):
 
 @runtime_checkable
 class SessionAwarePlanner(Protocol):
-    """A planner that must see the simulated session itself (the hindsight bound)."""
+    """A planner that plans on the session itself; :meth:`rlsar.session.Session.run` attaches it.
+
+    The hindsight bound needs a simulated session (``rlsar run`` refuses it);
+    one that sets ``simulation_only = False`` (the lookahead planner) also flies a real track.
+    """
 
     def attach(self, session: Any) -> None:
         """The session it plans for; refuses any but a simulated one."""

@@ -29,8 +29,15 @@ def _hindsight() -> Planner:
     return HindsightPlanner(make_planner)
 
 
+def _lookahead() -> Planner:
+    from rlsar.planning.lookahead import LookaheadPlanner
+
+    return LookaheadPlanner()
+
+
 _FACTORIES["ppo"] = _ppo
 _FACTORIES["hindsight"] = _hindsight
+_FACTORIES["lookahead"] = _lookahead
 
 
 def planner_names() -> list[str]:

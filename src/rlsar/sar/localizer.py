@@ -127,7 +127,7 @@ class _TagState:
     estimate: TagEstimate | None = None
     frozen: bool = False
 
-    def fork(self) -> _TagState:
+    def fork(self, detached: bool = False) -> _TagState:
         """A copy that later updates of either leave the other untouched (see :meth:`Localizer.fork`)."""
         if self.frozen:  # nothing of a frozen tag changes again
             return self
@@ -136,15 +136,15 @@ class _TagState:
         def twin(c: _Cluster) -> _Cluster:
             new = clusters.get(id(c))
             if new is None:  # the sum grows in place; the rest is replaced, never changed
-                total = None if c.total is None else c.total.copy()
-                new = dataclasses.replace(c, total=total, pending=list(c.pending),
+                total = None if c.total is None or detached else c.total.copy()
+                new = dataclasses.replace(c, total=total, pending=[] if detached else list(c.pending),
                                           parts=list(c.parts))
                 clusters[id(c)] = new
             return new
 
         return dataclasses.replace(
             self, hologram=self.hologram.copy(), antenna_parts=list(self.antenna_parts),
-            open={k: twin(c) for k, c in self.open.items()},
+            open={} if detached else {k: twin(c) for k, c in self.open.items()},
             refine_clusters=[twin(c) for c in self.refine_clusters])
 
     def antenna_xyz(self) -> np.ndarray:
@@ -273,15 +273,19 @@ class Localizer:
                 if state is not None and key in state.open:
                     state.open.pop(key).close()
 
-    def fork(self) -> Localizer:
+    def fork(self, *, detached: bool = False) -> Localizer:
         """An independent copy, as ``copy.deepcopy`` would give, that shares what never changes.
 
         The grid, the settings, kept reads and frozen tags are shared; holograms,
-        open clusters' sums and the lists that grow are copied.
+        open clusters' sums and the lists that grow are copied. ``detached``
+        closes every open cluster in the copy (their shares of P_m stay), so that
+        reads from another source, e.g. a model of the scene, start clusters of
+        their own and never sum coherently with the real ones; nothing
+        voxel-sized is copied then but the holograms.
         """
         twin = copy.copy(self)
-        twin._tags = {epc: state.fork() for epc, state in self._tags.items()}
-        twin._tails = dict(self._tails)
+        twin._tags = {epc: state.fork(detached) for epc, state in self._tags.items()}
+        twin._tails = {} if detached else dict(self._tails)
         return twin
 
     def freeze(self, epc: str) -> None:

@@ -1,0 +1,47 @@
+import json
+
+import numpy as np
+import pytest
+
+from rlsar.cli import main
+from rlsar.config import load_settings
+from rlsar.experiments.episode import run_episode
+from rlsar.records import Scene, SceneTag, write_scene
+from rlsar.sim.scene import random_scene
+
+FAST = """
+[track]
+speed_mm_min = 6000
+[sim]
+read_rate_hz = 2000
+"""
+
+
+@pytest.mark.slow  # every step simulates a scan to each of 20 candidates
+def test_lookahead_goes_where_its_model_localizes_and_one_seed_gives_one_episode():
+    settings = load_settings("calibrated").replace("sim", read_rate_hz=100.0)
+    scene = random_scene(15, rng=np.random.default_rng(301))
+    runs = [run_episode(scene, settings, "lookahead", 1, max_steps=3) for _ in range(2)]
+    assert runs[0].to_json() == runs[1].to_json()
+    first = runs[0].result.events
+    before = sum(e.converged for e in first[0].estimates)
+    assert before < 15  # τ_init leaves tags open, so the model has something to plan for
+    assert sum(e.converged for e in first[-1].estimates) > before
+    for event in first[1:]:
+        x, y = event.path[-1]
+        assert 0.0 <= x <= 3.0 and 0.0 <= y <= 2.0 and event.step_distance_m >= 0.5
+
+
+@pytest.mark.slow  # an emulated track at ten times real speed
+def test_lookahead_flies_a_real_track_session(tmp_path):
+    """Unlike the hindsight bound it needs no simulated session: only the estimates and a reader model."""
+    (tmp_path / "fast.toml").write_text(FAST)
+    write_scene(Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2))),
+                tmp_path / "scene.json")
+    out = tmp_path / "run.json"
+    rc = main(["run", "--track", "emulator?scale=10", "--reader", "sim", "--scene",
+               str(tmp_path / "scene.json"), "--config", str(tmp_path / "fast.toml"),
+               "--planner", "lookahead", "--max-steps", "1", "--json", str(out), "--no-db"])
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert data["planner"] == "lookahead" and data["steps"] == 1
