@@ -25,9 +25,9 @@ import numpy as np
 from rlsar.config import Settings
 from rlsar.errors import RlsarError
 from rlsar.planning.base import PlannerState
+from rlsar.planning.paths import setpoint_grid
 
 BEAM_WIDTH = 2  # partial sequences kept after each step
-GRID = (5, 4)  # candidate setpoints: this many across x and y, border included
 RIVALS = ("greedy", "spiral", "random", "ppo")  # replayed on the same round, to bound the search
 
 
@@ -50,11 +50,6 @@ class _Plan:
 def _fork(session: Any) -> Any:
     """A copy of the session, reader randomness included, that tells no listener and keeps no log."""
     return session.fork(session.scanner.fork())
-
-
-def _candidates(settings: Settings) -> list[tuple[float, float]]:
-    (x0, x1), (y0, y1) = settings.track.x, settings.track.y
-    return [(float(x), float(y)) for x in np.linspace(x0, x1, GRID[0]) for y in np.linspace(y0, y1, GRID[1])]
 
 
 class HindsightPlanner:
@@ -101,7 +96,7 @@ class HindsightPlanner:
         for plan in self._rivals(root):
             if plan.better_than(best):
                 best = plan
-        candidates = _candidates(root.settings)
+        candidates = setpoint_grid(root.settings.track)
         beam: list[tuple[Any, list[tuple[float, float]]]] = [(root, [])]
         while beam:
             kept: list[tuple[tuple[int, float], Any, _Plan]] = []  # the next beam, built as it goes

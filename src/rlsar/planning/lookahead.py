@@ -24,10 +24,10 @@ import numpy as np
 
 from rlsar.config import Settings
 from rlsar.planning.base import MIN_SCAN_M, PlannerState
+from rlsar.planning.paths import setpoint_grid
 from rlsar.records import Scene, SceneTag
 from rlsar.sar.localizer import TagEstimate
 
-GRID = (5, 4)  # candidate setpoints across x and y, border included (as the hindsight search)
 SHRINK_WEIGHT = 0.25  # a tag localized counts as this many e-fold shrinks of one open tag's region
 
 
@@ -54,7 +54,7 @@ class LookaheadPlanner:
         from rlsar.sim.scanner import SimScanner
 
         here = state.antenna
-        candidates = [c for c in _candidates(state.settings) if math.dist(here, c) >= MIN_SCAN_M]
+        candidates = [c for c in setpoint_grid(state.settings.track) if math.dist(here, c) >= MIN_SCAN_M]
         located = [e for e in state.estimates if not e.converged and e.position is not None]
         if self._session is None or not located:  # nothing to model: cover the most new ground
             return max(candidates, key=lambda c: math.dist(here, c))
@@ -72,12 +72,6 @@ class LookaheadPlanner:
             if score > best_score:
                 best, best_score = c, score
         return best
-
-
-def _candidates(settings: Settings) -> list[tuple[float, float]]:
-    (x0, x1), (y0, y1) = settings.track.x, settings.track.y
-    return [(float(x), float(y)) for x in np.linspace(x0, x1, GRID[0])
-            for y in np.linspace(y0, y1, GRID[1])]
 
 
 def _log_shrink(old: TagEstimate, new: TagEstimate) -> float:
