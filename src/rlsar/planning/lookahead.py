@@ -28,7 +28,7 @@ from rlsar.planning.paths import setpoint_grid
 from rlsar.records import Scene, SceneTag
 from rlsar.sar.localizer import TagEstimate
 
-SHRINK_WEIGHT = 0.25  # a tag localized counts as this many e-fold shrinks of one open tag's region
+SHRINK_WEIGHT = 0.25  # weight of the open tags' mean e-fold region shrink, against 1 per tag localized
 
 
 class LookaheadPlanner:
@@ -75,7 +75,7 @@ class LookaheadPlanner:
 
 
 def _log_shrink(old: TagEstimate, new: TagEstimate) -> float:
-    """ln(volume before / after) of a tag's region; a localized tag counts its full gain."""
+    """ln(volume before / after) of a tag's region (eq. 3.13's box), 0 where it did not shrink or is unknown."""
     old_volume, new_volume = math.prod(old.region), math.prod(new.region)
     if not (math.isfinite(old_volume) and math.isfinite(new_volume)) or new_volume <= 0:
         return 0.0
