@@ -75,7 +75,7 @@ class LookaheadPlanner:
 
 
 def _log_shrink(old: TagEstimate, new: TagEstimate) -> float:
-    """ln(volume before / after) of a tag's region (eq. 3.13's box), 0 where it did not shrink or is unknown."""
+    """ln(volume before / after) of a tag's region (eq. 3.13's box); 0 if it did not shrink or is unknown."""
     old_volume, new_volume = math.prod(old.region), math.prod(new.region)
     if not (math.isfinite(old_volume) and math.isfinite(new_volume)) or new_volume <= 0:
         return 0.0
