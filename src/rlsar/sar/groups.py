@@ -82,27 +82,6 @@ class CoherentGroups:
                               self.offsets[g0:g1 + 1] - a, self.keys[g0:g1],
                               self.continues[g0:g1], amp)
 
-    def group(self, g: int) -> CoherentGroups:
-        """Group g alone."""
-        return self.subset(g, g + 1)
-
-    @staticmethod
-    def concat(parts: list[CoherentGroups]) -> CoherentGroups:
-        """Groups of several tables back to back."""
-        if not parts:
-            return CoherentGroups.empty()
-        sizes = np.concatenate([p.sizes for p in parts])
-        return CoherentGroups(
-            np.concatenate([p.positions for p in parts]),
-            np.concatenate([p.phase_rad for p in parts]),
-            np.concatenate([p.wavenumber for p in parts]),
-            np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64),
-            tuple(k for p in parts for k in p.keys),
-            np.concatenate([p.continues for p in parts]),
-            None if all(p.amplitude is None for p in parts)
-            else np.concatenate([p.weights() for p in parts]),
-        )
-
     @staticmethod
     def from_row_ranges(runs: list[list[RowRange]]) -> CoherentGroups:
         """One group per run, holding the rows of that run's ranges in order."""

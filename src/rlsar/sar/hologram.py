@@ -233,7 +233,7 @@ def _squared_modulus(z):  # pragma: no cover - jitted
 @numba.njit(inline="always")
 def _modulus(z):  # pragma: no cover - jitted
     """|z| as sqrt(re² + im²), which vectorises (complex abs is a scalar hypot call)."""
-    return math.sqrt(z.real * z.real + z.imag * z.imag)
+    return math.sqrt(_squared_modulus(z))
 
 
 KERNELS = {"reference": holograms_reference, "fast": holograms_fast}
