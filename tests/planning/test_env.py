@@ -35,9 +35,24 @@ def test_observation_of_a_hand_built_state():
         0.0, -0.5, 0.0, 0.0, 1.0,
         0.2, 0.0, -0.5,                    # s_total 36/180, antenna (1.5, 0.5)
         0.75, 0.25, 0.85,                  # 3 of 4 open, 1 never located, 17 of 20 steps left
+        # version 3: log2(size / bound) / 3 against the interval bounds 0.3, 0.3, 0.6 and DoP 0.008
+        0.0, np.log2(4 / 3) / 3, np.log2(2 / 3) / 3, np.log2(6.25) / 3,     # near
+        0.0, 1 / 3, np.log2(2 / 3) / 3, np.log2(6.25) / 3,                  # far
+        1.0, 1.0, 1.0, 1.0,                                                 # never located
+        -1.0, -1.0, -1.0, -1.0,                                             # padding
+        -1.0, -1.0, -1.0, -1.0,
     ], dtype=np.float32)
     np.testing.assert_allclose(obs, expected, atol=1e-6)
     assert action_to_setpoint(np.array([-1.0, 1.0]), s) == (0.0, 2.0)
+
+
+def test_observation_measures_the_box_that_decides_convergence():
+    s = load_settings("realistic")  # box = "region", DoP bound 0.1
+    tall = TagEstimate("tall", (1.5, 1.0, 0.5), (0.1, 0.1, 0.1), 0.0125, False, 10, 10,
+                       region=(0.15, 0.3, 4.8))
+    obs = build_observation(PlannerState((tall,), (1.5, 1.0), 0.0, 0, s), n_tags=1)
+    # the interval is small (c_x = 0.1 / 3), but the region is 8x the height bound
+    np.testing.assert_allclose(obs[-4:], [-1 / 3, 0.0, 1.0, -1.0], atol=1e-6)
 
 
 def test_scan_penalty_of_eq_3_16():
@@ -78,7 +93,7 @@ def test_registered_id_makes_the_env():
 
     env = gym.make("rlsar/Scan-v0", scene=TINY, max_steps=1)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (31,)  # 5 tags × 5 + 6
+    assert obs.shape == (51,)  # 5 tags × 5 + 6, then 5 tags × 4 (version 3)
     _, _, term, trunc, _ = env.step(np.zeros(2, dtype=np.float32))
     assert term or trunc
 

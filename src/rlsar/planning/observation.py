@@ -5,7 +5,13 @@ converged dummies when fewer remain): (x_est, y_est, c_x, c_y, L_f), then
 (s_total, a_x, a_y) and, beyond the thesis (version 2), three numbers that
 let one policy serve any tag count and step budget: the share of targets
 still open, the share never located, and the share of the step budget
-left. Every entry lies in [−1, 1]:
+left. Version 3 appends, for the same N tags in the same order, how far
+each is from eq. 3.13's bounds on the box that decides convergence
+(``[convergence] box``: the region or the interval) and on the DoP:
+(q_x, q_y, q_z, q_dop), q = log2(size / bound) / 3 capped to [−1, 1], so
+0 is the bound, −1 an eighth of it and 1 eight times it. The thesis' c_x,
+c_y say nothing of the height, which is what keeps most open tags open in
+the realistic preset (docs/results.md). Every entry lies in [−1, 1]:
 
 - positions x, y (estimates and antenna) map the track bounds onto [−1, 1];
 - c_x, c_y are divided by the region's extent and capped at 1 (∞ → 1);
@@ -13,7 +19,8 @@ left. Every entry lies in [−1, 1]:
   not selected), 0 otherwise;
 - s_total is divided by ``DISTANCE_SCALE_M`` (180 m, the scale α = 1/180 of
   eq. 3.15 implies) and capped at 1;
-- the shares lie in [0, 1] (steps left: 1 right after τ_init, 0 at the limit).
+- the shares lie in [0, 1] (steps left: 1 right after τ_init, 0 at the limit);
+- q is 1 for a tag never located and −1 for padding.
 
 A tag never located yet sits at the track's centre with c_x = c_y = 1, and
 ranks after every located tag.
@@ -34,17 +41,20 @@ N_TAGS = 5  # N of thesis footnote 5
 FEATURES_PER_TAG = 5
 DISTANCE_SCALE_M = 180.0  # [m]
 GLOBAL_FEATURES = 6  # s_total, a_x, a_y, open share, never-located share, steps left
-OBSERVATION_VERSION = 2  # bump when the layout changes; saved with every trained policy
+BOUND_FEATURES_PER_TAG = 4  # version 3: q_x, q_y, q_z, q_dop
+BOUND_OCTAVES = 3.0  # q = ±1 at 2**±3 times the bound
+OBSERVATION_VERSION = 3  # bump when the layout changes; saved with every trained policy
 
 
 def observation_size(n_tags: int = N_TAGS) -> int:
-    """Length of the state vector, 5N + 6."""
-    return FEATURES_PER_TAG * n_tags + GLOBAL_FEATURES
+    """Length of the state vector, 5N + 6 + 4N."""
+    return (FEATURES_PER_TAG + BOUND_FEATURES_PER_TAG) * n_tags + GLOBAL_FEATURES
 
 
 OBSERVATION_SIZES = {  # entries of each layout version; later versions append to earlier ones
     1: lambda n: FEATURES_PER_TAG * n + 3,
-    2: observation_size,
+    2: lambda n: FEATURES_PER_TAG * n + GLOBAL_FEATURES,
+    3: observation_size,
 }
 
 
@@ -52,8 +62,17 @@ def _unit(value: float, lo: float, hi: float) -> float:
     return float(np.clip(2.0 * (value - lo) / (hi - lo) - 1.0, -1.0, 1.0))
 
 
+def _to_bound(size: float, bound: float) -> float:
+    """The version-3 entry log2(size / bound) / 3 in [−1, 1]; an infinite size gives 1."""
+    if not math.isfinite(size):
+        return 1.0
+    if size <= 0.0:
+        return -1.0
+    return float(np.clip(math.log2(size / bound) / BOUND_OCTAVES, -1.0, 1.0))
+
+
 def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
-    """The eq. 3.14 state of what the planner sees (layout version 2), float32, shape (5N + 6,)."""
+    """The eq. 3.14 state of what the planner sees (layout version 3), float32, shape (9N + 6,)."""
     estimates: Sequence[TagEstimate] = state.estimates
     settings, distance_m = state.settings, state.distance_m
     (x0, x1), (y0, y1) = settings.track.x, settings.track.y
@@ -69,6 +88,19 @@ def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
 
     chosen = sorted(open_tags, key=lambda e: (distance(e), e.epc))[:n_tags]
     out = np.zeros(observation_size(n_tags), dtype=np.float32)
+    criteria = settings.convergence
+    bounds = (criteria.cx, criteria.cy, criteria.cz, criteria.dop)
+    base = FEATURES_PER_TAG * n_tags + GLOBAL_FEATURES
+    for i in range(n_tags):
+        q = out[base + BOUND_FEATURES_PER_TAG * i: base + BOUND_FEATURES_PER_TAG * (i + 1)]
+        if i >= len(chosen):
+            q[:] = -1.0
+        elif chosen[i].position is None:
+            q[:] = 1.0
+        else:
+            e = chosen[i]
+            sizes = (*e.box(criteria.box), e.dop)
+            q[:] = [_to_bound(v, b) for v, b in zip(sizes, bounds, strict=True)]
     for i in range(n_tags):
         row = out[FEATURES_PER_TAG * i: FEATURES_PER_TAG * (i + 1)]
         if i >= len(chosen):
@@ -84,12 +116,13 @@ def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
     total = max(len(estimates), 1)
     unseen = sum(1 for e in open_tags if e.position is None)
     budget = max(state.max_steps, 1)
-    out[-6] = min(distance_m / DISTANCE_SCALE_M, 1.0)
-    out[-5] = _unit(ax, x0, x1)
-    out[-4] = _unit(ay, y0, y1)
-    out[-3] = len(open_tags) / total
-    out[-2] = unseen / total
-    out[-1] = float(np.clip((budget - state.step) / budget, 0.0, 1.0))
+    g = FEATURES_PER_TAG * n_tags
+    out[g] = min(distance_m / DISTANCE_SCALE_M, 1.0)
+    out[g + 1] = _unit(ax, x0, x1)
+    out[g + 2] = _unit(ay, y0, y1)
+    out[g + 3] = len(open_tags) / total
+    out[g + 4] = unseen / total
+    out[g + 5] = float(np.clip((budget - state.step) / budget, 0.0, 1.0))
     return out
 
 
