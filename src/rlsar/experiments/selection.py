@@ -107,16 +107,19 @@ def pick(figures: Sequence[SeedFigures]) -> SeedFigures:
                                        f.mean_distance_m, f.seed))
 
 
-def select(out: Path, seeds: Sequence[int], settings: Settings, *, rounds: int,
-           max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
-           ray_address: str | None = None) -> tuple[SeedFigures, list[SeedFigures]]:
-    """Fly every seed's policy on held-out scenes, pick one, and ship it into ``out``."""
+def held_out_figures(policies: dict[int, Path], settings: Settings, out: Path, *, rounds: int,
+                     max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
+                     ray_address: str | None = None) -> list[SeedFigures]:
+    """Fly each policy (keyed by its seed) on the held-out scenes in every training world.
+
+    The rounds of each world are written under ``out/held-out/WORLD``.
+    """
     from rlsar.planning.worlds import TrainingWorlds
 
     scenes = evaluation_scenes(rounds, HELD_OUT_SEED)
-    names = {f"ppo:{out / f'seed-{s}' / 'policy.zip'}": s for s in seeds}
+    names = {f"ppo:{path}": seed for seed, path in policies.items()}
     worlds = TrainingWorlds(settings)
-    per_seed: dict[int, dict[str, dict[str, float]]] = {s: {} for s in seeds}
+    per_seed: dict[int, dict[str, dict[str, float]]] = {s: {} for s in policies}
     for world, world_settings in zip(worlds.names, worlds.bases, strict=True):
         data = evaluate(scenes, world_settings, list(names), rounds, HELD_OUT_SEED,
                         out / "held-out" / world, max_steps=max_steps, workers=workers,
@@ -131,18 +134,35 @@ def select(out: Path, seeds: Sequence[int], settings: Settings, *, rounds: int,
                 for k in next(iter(by_world.values()))}
         figures.append(SeedFigures(seed, mean["mean_distance_m"], mean["all_converged_share"],
                                    mean["mean_error_m"], mean["converged_tags_mean"], by_world))
-    figures.sort(key=lambda f: f.seed)
+    return sorted(figures, key=lambda f: f.seed)
+
+
+def selection_record(winner: SeedFigures, figures: Sequence[SeedFigures], settings: Settings,
+                     rounds: int, max_steps: int = DEFAULT_MAX_STEPS) -> dict[str, Any]:
+    """The ``selection`` entry of the winner's ``policy.json``: the rule, the scenes, every figure."""
+    from rlsar.planning.worlds import TrainingWorlds
+
+    return {
+        "seed": winner.seed, "rule": f"least mean distance at >= {MIN_ALL_CONVERGED:.0%} all-converged "
+                                     f"on held-out scenes",
+        "held_out": {"scenes": "random", "first_seed": HELD_OUT_SEED, "rounds": rounds,
+                     "max_steps": max_steps, "worlds": list(TrainingWorlds(settings).names)},
+        "seeds": [asdict(f) for f in figures]}
+
+
+def select(out: Path, seeds: Sequence[int], settings: Settings, *, rounds: int,
+           max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
+           ray_address: str | None = None) -> tuple[SeedFigures, list[SeedFigures]]:
+    """Fly every seed's policy on held-out scenes, pick one, and ship it into ``out``."""
+    policies = {s: out / f"seed-{s}" / "policy.zip" for s in seeds}
+    figures = held_out_figures(policies, settings, out, rounds=rounds, max_steps=max_steps,
+                               workers=workers, ray_address=ray_address)
     winner = pick(figures)
     for name in POLICY_FILES:
         source = out / f"seed-{winner.seed}" / name
         if source.exists():
             shutil.copyfile(source, out / name)
     meta = json.loads((out / "policy.json").read_text())
-    meta["selection"] = {
-        "seed": winner.seed, "rule": f"least mean distance at >= {MIN_ALL_CONVERGED:.0%} all-converged "
-                                     f"on held-out scenes",
-        "held_out": {"scenes": "random", "first_seed": HELD_OUT_SEED, "rounds": rounds,
-                     "max_steps": max_steps, "worlds": list(worlds.names)},
-        "seeds": [asdict(f) for f in figures]}
+    meta["selection"] = selection_record(winner, figures, settings, rounds, max_steps)
     (out / "policy.json").write_text(json.dumps(meta, indent=2) + "\n")
     return winner, figures
