@@ -15,6 +15,7 @@ from collections import Counter
 
 from rlsar.config import load_settings
 from rlsar.experiments.episode import run_episode
+from rlsar.sar.confidence import BOUND_NAMES, exceeded_bounds
 from rlsar.sim.scene import evaluation_scenes
 
 
@@ -36,15 +37,13 @@ def main() -> None:
             if e.position is None:
                 combos["never located"] += 1
                 continue
-            box = e.box(c.box)
-            names = [n for n, v, b in zip(("c_x", "c_y", "c_z", "dop"), (*box, e.dop),
-                                          (c.cx, c.cy, c.cz, c.dop), strict=True) if v >= b]
+            names = exceeded_bounds(e.box(c.box), e.dop, c)
             failed.update(names)
             combos["+".join(names)] += 1
     still_open = sum(combos.values())
     print(f"{sys.argv[1]}, {planner}, {rounds} rounds: {still_open} of {total} tags open at the end "
           f"(box: {c.box}, bounds {c.cx}/{c.cy}/{c.cz} m, DoP {c.dop})")
-    for name in ("c_x", "c_y", "c_z", "dop"):
+    for name in BOUND_NAMES:
         print(f"  over the {name} bound: {failed[name]}")
     for combo, n in combos.most_common():
         print(f"  {combo}: {n}")

@@ -165,10 +165,19 @@ def _dop_sums(xyz, ex, ey, ez):  # pragma: no cover - jitted
     return sxx, syy, sxy, spread
 
 
+BOUND_NAMES = ("c_x", "c_y", "c_z", "dop")  # the four bounds of eq. 3.13, in this order
+
+
+def exceeded_bounds(box: Box, dop: float, criteria: ConvergenceConfig) -> list[str]:
+    """The bounds of thesis eq. 3.13 a box's sizes (c_x, c_y, c_z) and DoP do not meet (strictly)."""
+    bounds = (criteria.cx, criteria.cy, criteria.cz, criteria.dop)
+    return [name for name, value, bound in zip(BOUND_NAMES, (*box, dop), bounds, strict=True)
+            if not value < bound]
+
+
 def is_converged(box: Box, dop: float, criteria: ConvergenceConfig) -> bool:
     """Convergence criteria of thesis eq. 3.13 on a box's sizes (c_x, c_y, c_z): every bound strict.
 
     The caller passes the box ``criteria.box`` names: the thesis interval or the region.
     """
-    cx, cy, cz = box
-    return cx < criteria.cx and cy < criteria.cy and cz < criteria.cz and dop < criteria.dop
+    return not exceeded_bounds(box, dop, criteria)
