@@ -1,3 +1,5 @@
+import dataclasses
+import math
 import warnings
 
 import numpy as np
@@ -6,7 +8,7 @@ import pytest
 from rlsar.config import Settings, load_settings
 from rlsar.errors import ConfigError
 from rlsar.planning.base import PlannerState
-from rlsar.planning.env import ScanEnv, scan_penalty
+from rlsar.planning.env import ScanEnv, bound_gap, scan_penalty
 from rlsar.planning.observation import action_to_setpoint, build_observation
 from rlsar.records import Scene, SceneTag
 from rlsar.sar.localizer import TagEstimate
@@ -146,3 +148,43 @@ def test_per_tag_reward_pays_the_success_reward_in_shares_as_tags_converge():
     assert localized_somewhere and 0 < open_tags
     with pytest.raises(ConfigError, match="train.reward"):
         load_settings("calibrated").replace("train", reward="bonus")
+
+
+def test_shaped_reward_adds_the_change_of_the_open_tags_mean_bound_gap():
+    def episode(reward):
+        settings = load_settings("realistic").replace("train", reward=reward)
+        env = ScanEnv(n_tags=8, max_steps=4, settings=settings)
+        env.reset(seed=4)
+        open_tags = 8 - env.session.converged
+
+        def potential():
+            return -sum(bound_gap(e, settings.convergence) for e in env.session.estimates) / open_tags
+
+        phis, rewards = [potential()], []
+        for action in ([-1, -1], [1, 1], [-1, 1], [1, -1]):
+            _, r, term, trunc, _ = env.step(np.array(action, dtype=np.float32))
+            rewards.append(r)
+            phis.append(potential())
+            if term or trunc:
+                break
+        return np.array(rewards), np.array(phis)
+
+    per_tag, _ = episode("per_tag")
+    shaped, phis = episode("shaped")
+    assert len(shaped) == len(per_tag)  # the reward never changes the episode
+    np.testing.assert_allclose(shaped - per_tag, np.diff(phis), atol=1e-12)
+    assert np.all(phis <= 0) and np.all(phis >= -1)
+    assert np.abs(np.diff(phis)).max() > 0.01  # the scans moved the open tags' boxes (realistic: height)
+
+
+def test_bound_gap_is_zero_at_convergence_one_when_never_located_and_counts_only_excess():
+    criteria = load_settings("realistic").convergence
+    never = TagEstimate("A", None, (math.inf,) * 3, math.inf, False, 0, 0)
+    assert bound_gap(never, criteria) == 1.0
+    tall = TagEstimate("B", (1.0, 1.0, 0.5), (0.0, 0.0, 0.0), 0.0, False, 50, 50,
+                       region=(criteria.cx / 2, criteria.cy / 2, 2 * criteria.cz))
+    tall = dataclasses.replace(tall, dop=criteria.dop / 2)
+    if criteria.box == "interval":
+        tall = dataclasses.replace(tall, interval=tall.region)
+    assert bound_gap(tall, criteria) == pytest.approx((1 / 3) / 4)  # only z: log2(2) / 3
+    assert bound_gap(dataclasses.replace(tall, converged=True), criteria) == 0.0

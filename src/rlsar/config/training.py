@@ -13,7 +13,9 @@ own configuration.
 (:mod:`rlsar.planning.env`): ``"thesis"`` pays the success reward once, when
 every tag has converged (eq. 3.15); ``"per_tag"`` pays the same total in
 shares, one per tag as it converges, so that an episode that ends at the
-step limit still tells the policy which flights localized tags.
+step limit still tells the policy which flights localized tags;
+``"shaped"`` adds to ``"per_tag"`` a potential-based term that pays a scan
+for bringing open tags' boxes and DoP closer to eq. 3.13's bounds.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from rlsar.errors import ConfigError
 
 Span = tuple[float, float]
 NAMED_WORLDS = ("thesis", "calibrated", "realistic")
-REWARDS = ("thesis", "per_tag")
+REWARDS = ("thesis", "per_tag", "shaped")
 
 
 @dataclass(frozen=True)
@@ -37,7 +39,7 @@ class TrainConfig:
     phase_noise_rad: Span = (0.05, 0.15)  # [rad] σ of the reported phase (3°–9°)
     rssi_noise_db: Span = (0.5, 2.0)  # [dB] σ of the reported RSSI
     hidden_share: Span = (0.0, 0.5)  # share of tags hidden in shelf compartments
-    reward: str = "thesis"  # "thesis": success reward at the end; "per_tag": shared per converged tag
+    reward: str = "thesis"  # "thesis": at the end; "per_tag": per converged tag; "shaped": + progress
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a range is empty or out of bounds."""

@@ -15,6 +15,13 @@ success reward is paid in shares instead: each step earns
 ``SUCCESS_REWARD`` × (tags it localized) / (tags still open after τ_init),
 so a fully localized episode earns the same total, and one that reaches
 the step limit (in the realistic preset most do) still earns its tags.
+``reward = "shaped"`` adds to ``"per_tag"`` a potential-based shaping term
+(Ng, Harada and Russell, 1999): each step earns Φ(after) − Φ(before), Φ the
+negated mean over the tags open after τ_init of how far each is from eq.
+3.13's bounds (:func:`bound_gap`), so that a scan that shrinks an open
+tag's height or DoP towards its bound is paid before the tag converges (in
+the realistic preset the height is what keeps tags open). Over an episode
+the term sums to Φ(end) − Φ(start), at most 1.
 
 With ``worlds`` (:class:`~rlsar.planning.worlds.TrainingWorlds`) each drawn
 scene also draws its world: configuration, read rate, noise, hidden share
@@ -41,16 +48,19 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rlsar.config import DEFAULT_MAX_STEPS, Settings, load_settings
+from rlsar.config import DEFAULT_MAX_STEPS, ConvergenceConfig, Settings, load_settings
 from rlsar.planning.base import MIN_SCAN_M
 from rlsar.planning.observation import (
+    BOUND_FEATURES_PER_TAG,
     N_TAGS,
     action_to_setpoint,
+    bound_excess,
     build_observation,
     observation_size,
 )
 from rlsar.planning.worlds import TrainingWorlds
 from rlsar.records import Scene
+from rlsar.sar.localizer import TagEstimate
 from rlsar.session import Session
 from rlsar.sim.scanner import SimScanner
 from rlsar.sim.scene import random_scene, settings_for_scene
@@ -65,6 +75,17 @@ POOL_BYTES = 2 * 2**30  # [B] arrays of the kept τ_init sessions, per environme
 def scan_penalty(length_m: float) -> float:
     """ac_penalty of eq. 3.16: −(1 − Δ/0.5) for scans shorter than 0.5 m, else 0."""
     return min(-(1.0 - length_m / MIN_SCAN_M), 0.0)
+
+
+def bound_gap(estimate: TagEstimate, criteria: ConvergenceConfig) -> float:
+    """How far a tag is from converging, in [0, 1]: the mean of its version-3 q's above 0.
+
+    0 once the box and DoP meet every eq. 3.13 bound (a converged tag), 1
+    for a tag never located or eight times over every bound.
+    """
+    if estimate.converged:
+        return 0.0
+    return sum(max(q, 0.0) for q in bound_excess(estimate, criteria)) / BOUND_FEATURES_PER_TAG
 
 
 class ScanEnv(gym.Env):
@@ -105,6 +126,7 @@ class ScanEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
         self.session: Session | None = None
         self._open_at_start = 1  # targets not yet localized after τ_init
+        self._potential = 0.0  # Φ of the shaped reward after the last step
 
     def _obs(self) -> np.ndarray:
         assert self.session is not None
@@ -131,6 +153,7 @@ class ScanEnv(gym.Env):
             self.session = kept.fork(kept.scanner.fork(fresh))
         self._stop_reporting_localized()
         self._open_at_start = max(1, len(self.session.estimates) - self.session.converged)
+        self._potential = self._shaping_potential()
         return self._obs(), {"distance_m": self.session.distance_m}
 
     def _keep(self, slot: int) -> Session:
@@ -155,6 +178,15 @@ class ScanEnv(gym.Env):
             self._keep(slot)
             if self._pool_bytes == before:
                 break
+
+    def _shaping_potential(self) -> float:
+        """Φ of the shaped reward: −(mean bound gap of the tags open after τ_init)."""
+        s = self.session
+        assert s is not None
+        if self.base_settings.train.reward != "shaped":
+            return 0.0
+        gaps = sum(bound_gap(e, s.settings.convergence) for e in s.estimates)
+        return -gaps / self._open_at_start
 
     def _stop_reporting_localized(self) -> None:
         s = self.session
@@ -184,10 +216,15 @@ class ScanEnv(gym.Env):
         reward = -ALPHA * event.step_distance_m + BETA * scan_penalty(event.step_distance_m)
         terminated = s.all_converged
         truncated = s.truncated
-        if self.base_settings.train.reward == "per_tag":
+        kind = self.base_settings.train.reward
+        if kind == "thesis":
+            reward += SUCCESS_REWARD if terminated else 0.0
+        else:  # per_tag, shaped
             reward += SUCCESS_REWARD * (s.converged - before) / self._open_at_start
-        elif terminated:
-            reward += SUCCESS_REWARD
+        if kind == "shaped":
+            potential = self._shaping_potential()
+            reward += potential - self._potential
+            self._potential = potential
         if truncated:
             reward += LIMIT_PENALTY
         info = {"distance_m": s.distance_m, "converged": event.converged,

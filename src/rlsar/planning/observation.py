@@ -33,7 +33,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rlsar.config import Settings
+from rlsar.config import ConvergenceConfig, Settings
 from rlsar.planning.base import PlannerState
 from rlsar.sar.localizer import TagEstimate
 
@@ -71,6 +71,19 @@ def _to_bound(size: float, bound: float) -> float:
     return float(np.clip(math.log2(size / bound) / BOUND_OCTAVES, -1.0, 1.0))
 
 
+def bound_excess(estimate: TagEstimate, criteria: ConvergenceConfig) -> tuple[float, ...]:
+    """(q_x, q_y, q_z, q_dop) of version 3: each size against its eq. 3.13 bound, in [−1, 1].
+
+    The sizes are the box ``criteria.box`` names and the DoP; a tag never
+    located gives 1 for each (its sizes are unknown, so as far as can be).
+    """
+    if estimate.position is None:
+        return (1.0,) * BOUND_FEATURES_PER_TAG
+    sizes = (*estimate.box(criteria.box), estimate.dop)
+    bounds = (criteria.cx, criteria.cy, criteria.cz, criteria.dop)
+    return tuple(_to_bound(v, b) for v, b in zip(sizes, bounds, strict=True))
+
+
 def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
     """The eq. 3.14 state of what the planner sees (layout version 3), float32, shape (9N + 6,)."""
     estimates: Sequence[TagEstimate] = state.estimates
@@ -88,19 +101,10 @@ def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
 
     chosen = sorted(open_tags, key=lambda e: (distance(e), e.epc))[:n_tags]
     out = np.zeros(observation_size(n_tags), dtype=np.float32)
-    criteria = settings.convergence
-    bounds = (criteria.cx, criteria.cy, criteria.cz, criteria.dop)
     base = FEATURES_PER_TAG * n_tags + GLOBAL_FEATURES
     for i in range(n_tags):
         q = out[base + BOUND_FEATURES_PER_TAG * i: base + BOUND_FEATURES_PER_TAG * (i + 1)]
-        if i >= len(chosen):
-            q[:] = -1.0
-        elif chosen[i].position is None:
-            q[:] = 1.0
-        else:
-            e = chosen[i]
-            sizes = (*e.box(criteria.box), e.dop)
-            q[:] = [_to_bound(v, b) for v, b in zip(sizes, bounds, strict=True)]
+        q[:] = -1.0 if i >= len(chosen) else bound_excess(chosen[i], settings.convergence)
     for i in range(n_tags):
         row = out[FEATURES_PER_TAG * i: FEATURES_PER_TAG * (i + 1)]
         if i >= len(chosen):

@@ -127,6 +127,9 @@ def train(
     torch.set_num_threads(1)  # the workers own the cores; the MLP updates are small
     model = sb3.PPO("MlpPolicy", vec, n_steps=max(MINIBATCH, n_steps // envs),
                     batch_size=MINIBATCH, seed=seed, verbose=0, device="cpu")
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))  # SB3's own leaves /tmp/SB3-* folders
     if init_from is not None:
         warm_start(model, init_from)
     with warnings.catch_warnings():  # a subprocess training env beside an in-process eval env
