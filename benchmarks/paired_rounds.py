@@ -1,0 +1,55 @@
+"""Paired comparison of two planners on the same rounds: is a difference more than the rounds' noise?
+
+    python benchmarks/paired_rounds.py RESULTS_A.json[:PLANNER] RESULTS_B.json[:PLANNER]
+
+Each argument is an ``rlsar evaluate`` results.json (and, when it holds
+several planners, the planner's name). Rounds of the same seed fly the same
+scene, so the per-round differences B − A of tags converged and of distance
+are paired; the script prints their means with the standard error of the
+mean (σ/√n) over the seeds both flew, so that a difference of a few tenths
+of a tag can be read against what ten or thirty rounds resolve.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+
+def _rounds(arg: str) -> tuple[str, dict[int, tuple[int, float]]]:
+    path, _, name = arg.partition(".json:")
+    path = path if path.endswith(".json") else path + ".json"
+    results = json.load(open(path))["results"]
+    names = sorted({r["planner"] for r in results})
+    planner = name or names[0]
+    if planner not in names:
+        raise SystemExit(f"{path}: no planner {planner!r} (has {', '.join(names)})")
+    if not name and len(names) > 1:
+        raise SystemExit(f"{path}: holds {', '.join(names)}; name one as {path}:PLANNER")
+    return planner, {r["seed"]: (int(r["converged"]), float(r["total_distance_m"]))
+                     for r in results if r["planner"] == planner}
+
+
+def _mean_se(values: list[float]) -> tuple[float, float]:
+    n = len(values)
+    mean = sum(values) / n
+    var = sum((v - mean) ** 2 for v in values) / (n - 1) if n > 1 else math.nan
+    return mean, math.sqrt(var / n)
+
+
+def main() -> None:
+    (name_a, a), (name_b, b) = (_rounds(arg) for arg in sys.argv[1:3])
+    seeds = sorted(set(a) & set(b))
+    if not seeds:
+        raise SystemExit("the two results share no round seed")
+    for label, i in (("tags converged", 0), ("distance [m]", 1)):
+        ma, _ = _mean_se([a[s][i] for s in seeds])
+        mb, _ = _mean_se([b[s][i] for s in seeds])
+        d, se = _mean_se([b[s][i] - a[s][i] for s in seeds])
+        print(f"{label}: A {ma:.2f}  B {mb:.2f}  B - A {d:+.2f} ± {se:.2f} (s.e., {len(seeds)} rounds)")
+    print(f"A = {name_a}\nB = {name_b}")
+
+
+if __name__ == "__main__":
+    main()
