@@ -97,3 +97,27 @@ def test_a_policy_of_an_older_layout_still_flies_and_an_unknown_one_is_refused(t
     shutil.copyfile(tmp_path / "v1.zip", tmp_path / "v2.zip")
     with pytest.raises(ConfigError, match=r"takes \(28,\) observations, version 2 has 31"):
         make_planner(f"ppo:{tmp_path / 'v2.zip'}")
+
+
+@pytest.mark.slow  # over 5 s: three short trainings
+def test_critic_warmup_refits_the_value_function_and_leaves_the_warm_started_actor(tmp_path):
+    from stable_baselines3 import PPO
+
+    from rlsar.planning.ppo import train
+
+    start = train(tmp_path / "start", timesteps=128, envs=1, seed=1, scene=TINY, settings=FAST,
+                  max_steps=5, n_steps=64, eval_every=10_000)
+    before = PPO.load(start, device="cpu").policy.state_dict()
+
+    def changed(run, warmup):
+        path = train(tmp_path / run, timesteps=256, envs=1, seed=2, scene=TINY, settings=FAST,
+                     max_steps=5, n_steps=64, eval_every=10_000, init_from=start,
+                     critic_warmup=warmup)
+        after = PPO.load(path, device="cpu").policy.state_dict()
+        assert json.loads((tmp_path / run / "policy.json").read_text())["critic_warmup"] == warmup
+        return {k for k in before if not np.array_equal(before[k].numpy(), after[k].numpy())}
+
+    warm = changed("warm", 256)  # every update inside the warm-up: only the critic moves
+    assert warm and all(k.startswith(("mlp_extractor.value_net", "value_net")) for k in warm)
+    cold = changed("cold", 128)  # the updates after it move the actor too
+    assert {"log_std", "action_net.weight"} <= cold

@@ -172,9 +172,11 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
                                            "cluster: auto, or HOST:PORT (extra: ray)")
 @click.option("--init-from", "init_from", type=click.Path(path_type=Path, exists=True, dir_okay=False),
               help="start from this policy.zip's weights (an older observation layout is padded)")
+@click.option("--critic-warmup", default=0, show_default=True, type=click.IntRange(min=0),
+              help="first interactions in which only the value function learns (for --init-from)")
 def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: str | None,
           max_steps: int, scene_pool: int, config_path: str, seeds: int, held_out_rounds: int,
-          ray_address: str | None, init_from: Path | None) -> None:
+          ray_address: str | None, init_from: Path | None, critic_warmup: int) -> None:
     """Train the PPO trajectory planner in the simulator (thesis §3.3)."""
     import os
 
@@ -186,7 +188,8 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
     if seeds > 1 or ray_address is not None:
         _train_seeds(out, list(range(seed, seed + seeds)), settings, held_out_rounds, ray_address,
                      timesteps=timesteps, envs=envs or os.cpu_count() or 1, scene=scene,
-                     max_steps=max_steps, scene_pool=scene_pool, init_from=init_from)
+                     max_steps=max_steps, scene_pool=scene_pool, init_from=init_from,
+                     critic_warmup=critic_warmup)
         return
     with click.progressbar(length=timesteps, label="interactions", file=sys.stderr) as bar:
         def progress(done: int, total: int) -> None:
@@ -194,7 +197,8 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
 
         path = run_training(out, timesteps=timesteps, envs=envs or os.cpu_count() or 1, seed=seed,
                             scene=scene, settings=settings, max_steps=max_steps,
-                            scene_pool=scene_pool, init_from=init_from, progress=progress)
+                            scene_pool=scene_pool, init_from=init_from,
+                            critic_warmup=critic_warmup, progress=progress)
     click.echo(f"wrote {path}, {out}/policy.json and {out}/learning_curve.png", err=True)
 
 

@@ -60,3 +60,40 @@ class PolicyCheckpoints(BaseCallback):
             meta = {**self.meta, "timesteps": self.num_timesteps}
             path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
         return True
+
+
+class CriticWarmup(BaseCallback):
+    """Trains only the value function for the first ``until`` interactions, then everything.
+
+    A policy warm-started from another training (``--init-from``) brings a
+    critic fitted to that training's reward and worlds; its advantages are
+    then wrong, and the first PPO updates move the actor by them. Freezing
+    the actor (its layers, action head and log σ) while the critic refits
+    to the new returns keeps the warm start's behaviour until the
+    advantages mean something.
+    """
+
+    def __init__(self, until: int) -> None:
+        super().__init__()
+        self.until = until
+        self.frozen = False
+
+    def _actor_parameters(self) -> list[Any]:
+        policy = self.model.policy
+        return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(),
+                policy.log_std]
+
+    def _set_frozen(self, frozen: bool) -> None:
+        for p in self._actor_parameters():
+            p.requires_grad_(not frozen)
+        self.frozen = frozen
+
+    def _on_training_start(self) -> None:
+        self._set_frozen(self.until > 0)
+
+    def _on_rollout_start(self) -> None:  # a rollout begun after the warm-up updates the actor
+        if self.frozen and self.num_timesteps >= self.until:
+            self._set_frozen(False)
+
+    def _on_step(self) -> bool:
+        return True

@@ -77,6 +77,7 @@ def train(
     eval_every: int = 10_000,
     scene_pool: int = DEFAULT_SCENE_POOL,
     init_from: str | Path | None = None,
+    critic_warmup: int = 0,
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Train a policy and write ``policy.zip``, ``policy.json``, ``learning_curve.png`` to ``out``.
@@ -90,13 +91,14 @@ def train(
     ``eval_every`` interactions the policy is also saved under
     ``out/checkpoints/`` (:class:`~rlsar.planning.callbacks.PolicyCheckpoints`),
     so that a training cut short goes on from there. ``init_from`` starts from a trained policy's
-    weights (:func:`warm_start`).
+    weights (:func:`warm_start`); for its first ``critic_warmup`` interactions only the
+    critic learns (:class:`~rlsar.planning.callbacks.CriticWarmup`).
     """
     sb3 = _sb3()
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from rlsar.planning.callbacks import PolicyCheckpoints, ProgressCallback
+    from rlsar.planning.callbacks import CriticWarmup, PolicyCheckpoints, ProgressCallback
 
     settings = settings or load_settings("calibrated")
     out = Path(out)
@@ -113,6 +115,7 @@ def train(
             "timesteps": timesteps, "envs": envs, "seed": seed, "max_steps": max_steps,
             "scene_pool": scene_pool, "n_steps": n_steps,
             "init_from": None if init_from is None else Path(init_from).name,
+            "critic_warmup": critic_warmup,
             "scene": None if scene is None else scene.extra.get("name", "fixed"),
             "settings": settings_to_dict(settings)}
     eval_env = DummyVecEnv([_make_env(scene, settings, max_steps, seed + 10_000)])
@@ -121,6 +124,7 @@ def train(
         EvalCallback(eval_env, n_eval_episodes=3, eval_freq=max(1, eval_every // envs),
                      log_path=str(out), deterministic=True, verbose=0),
         PolicyCheckpoints(out / CHECKPOINTS, eval_every, meta),
+        CriticWarmup(critic_warmup),
     ])
     import torch
 
