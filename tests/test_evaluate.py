@@ -41,6 +41,16 @@ def test_random_scene_evaluation_gives_each_round_its_own_unseen_scene(tmp_path)
     assert [r["scene"] for r in data["results"]] == ["random-5", "random-6"]
     assert all(len(r["errors"]) == 15 for r in data["results"])
     assert data["scene"] == "2 scenes (random-5 … random-6)"
+    rc = main(["evaluate", "--scene", "random", "--tags", "4", "--planners", "spiral", "--rounds",
+               "1", "--max-steps", "1", "--workers", "1", "--seed", "5", "--out", str(out)])
+    data = json.loads((out / "results.json").read_text())
+    assert rc == 0 and len(data["results"][0]["errors"]) == 4
+
+
+def test_tags_without_random_scenes_is_a_one_line_usage_error(tmp_path, capsys):
+    rc = main(["evaluate", "--scene", "store", "--tags", "4", "--out", str(tmp_path / "ev")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--tags" in err and "--scene random" in err and "Traceback" not in err
 
 
 def test_evaluate_runs_to_the_end_in_the_realistic_configuration(tmp_path):

@@ -58,6 +58,8 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
 @click.option("--scene", "scene_path", default="store", show_default=True,
               help="scene.json, a built-in scene name (store), or random: "
                    "a new random 15-tag scene per round")
+@click.option("--tags", "n_tags", type=click.IntRange(min=1),
+              help="tags of each random scene (with --scene random; default 15)")
 @click.option("--planners", default="random,spiral", show_default=True,
               help="comma-separated planner names")
 @click.option("--rounds", default=30, show_default=True, type=click.IntRange(min=1))
@@ -70,8 +72,9 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
                                            "(extra: ray)")
 @click.option("--out", required=True, type=click.Path(path_type=Path),
               help="folder for results.json, report.md and the figures")
-def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: int,
-             config_path: str, workers: int | None, ray_address: str | None, out: Path) -> None:
+def evaluate(scene_path: str, n_tags: int | None, planners: str, rounds: int, seed: int,
+             max_steps: int, config_path: str, workers: int | None, ray_address: str | None,
+             out: Path) -> None:
     """Evaluate planners over many simulated rounds (thesis chapters 5 and 6)."""
     from rlsar.experiments.episode import load_scene
     from rlsar.experiments.evaluate import evaluate as run_evaluation
@@ -79,8 +82,11 @@ def evaluate(scene_path: str, planners: str, rounds: int, seed: int, max_steps: 
     from rlsar.planning.registry import make_planner
     from rlsar.sim.scene import evaluation_scenes
 
+    if n_tags is not None and scene_path != "random":
+        raise click.BadParameter("applies only to --scene random", param_hint="--tags")
     settings = load_settings(config_path)
-    scene = evaluation_scenes(rounds, seed) if scene_path == "random" else load_scene(scene_path)
+    scene = (evaluation_scenes(rounds, seed, n_tags or 15) if scene_path == "random"
+             else load_scene(scene_path))
     names = [p.strip() for p in planners.split(",") if p.strip()]
     if not names:
         raise click.BadParameter("give at least one planner", param_hint="--planners")
