@@ -1,6 +1,7 @@
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rlsar.cli import main
@@ -17,6 +18,32 @@ def test_the_pick_is_the_least_distance_among_seeds_that_converge_every_tag():
     # no round converges every tag (the realistic preset): the most tags, not the shortest flight
     assert pick([SeedFigures(0, 35.0, 0.0, 0.05, 7.2), SeedFigures(1, 30.0, 0.0, 0.05, 6.0)]).seed == 0
 
+
+
+def _two_worlds(seed, calibrated_m, realistic_m, realistic_tags):
+    """A seed's figures in both presets; calibrated rounds all converge, realistic none."""
+    worlds = {"calibrated": {"mean_distance_m": calibrated_m, "all_converged_share": 1.0,
+                             "mean_error_m": 0.02, "converged_tags_mean": 15.0},
+              "realistic": {"mean_distance_m": realistic_m, "all_converged_share": 0.0,
+                            "mean_error_m": 0.06, "converged_tags_mean": float(np.mean(realistic_tags))}}
+    return SeedFigures(seed, (calibrated_m + realistic_m) / 2, 0.5, 0.04, 0.0, worlds,
+                       {"calibrated": [15] * len(realistic_tags), "realistic": list(realistic_tags)})
+
+
+def test_the_pick_treats_tag_differences_inside_the_rounds_noise_as_ties():
+    leader = [9, 4, 11, 7, 12, 6, 10, 5, 8, 9]  # realistic rounds scatter 3-12 tags
+    noisy = [8, 6, 10, 6, 12, 7, 9, 5, 7, 8]  # 0.3 fewer on average, 0.33 s.e. paired: a tie
+    assert pick([_two_worlds(0, 10.0, 60.0, leader), _two_worlds(1, 9.0, 50.0, noisy)]).seed == 1
+    always_one_less = [t - 1 for t in leader]  # the same 1 tag fewer every round: resolved
+    assert pick([_two_worlds(0, 10.0, 60.0, leader),
+                 _two_worlds(1, 9.0, 50.0, always_one_less)]).seed == 0
+
+
+def test_the_pick_weighs_each_worlds_distance_against_that_worlds_least():
+    tags = [9, 4, 11, 7, 12, 6, 10, 5, 8, 9]
+    # mean metres favour seed 0 (35 against 36); per world it is 25 % longer in one and level in the other
+    a, b = _two_worlds(0, 10.0, 60.0, tags), _two_worlds(1, 8.0, 64.0, tags)
+    assert a.mean_distance_m < b.mean_distance_m and pick([a, b]).seed == 1
 
 @pytest.mark.slow  # two tiny trainings and their held-out rounds
 def test_train_seeds_reports_every_seed_and_ships_the_pick(tmp_path, capsys):

@@ -211,7 +211,7 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
 def _train_seeds(out: Path, seeds: list[int], settings, held_out_rounds: int,
                  ray_address: str | None, **kwargs) -> None:
     """``train --seeds K``: every seed, the held-out figures of each, and the pick."""
-    from rlsar.experiments.selection import MIN_ALL_CONVERGED, select, train_seeds
+    from rlsar.experiments.selection import select, train_seeds
 
     with click.progressbar(length=len(seeds), label="seeds trained", file=sys.stderr) as bar:
         def progress(done: int, total: int) -> None:
@@ -226,8 +226,7 @@ def _train_seeds(out: Path, seeds: list[int], settings, held_out_rounds: int,
     for f in figures:
         click.echo(f"{f.seed:>5}{f.mean_distance_m:>19.2f}{100 * f.all_converged_share:>20.0f}%"
                    f"{f.converged_tags_mean:>16.1f}{f.mean_error_m:>16.3f}")
-    reached = winner.all_converged_share >= MIN_ALL_CONVERGED
-    click.echo(f"picked seed {winner.seed}" + ("" if reached else
-               f" (no seed reached {MIN_ALL_CONVERGED:.0%} all-converged: the most converged)") +
+    click.echo(f"picked seed {winner.seed} (the least travel among the seeds that localize, world by "
+               f"world, what the best do up to the rounds' noise)" +
                f"; wrote {out}/policy.zip and policy.json, every seed in {out}/seed-N/", err=True)
 

@@ -5,13 +5,10 @@ decides nothing. K policies are trained (seeds ``seed … seed + K − 1``, in
 turn here or as tasks on a Ray cluster), each is flown on held-out random
 scenes that no training episode saw (the evaluation scene stream, from
 ``HELD_OUT_SEED``) in every world of ``[train] worlds`` (both simulator
-presets by default; a seed's figures are the means over the worlds), and
-the winner is the one with the least mean distance among those that
-localize every tag in at least ``MIN_ALL_CONVERGED`` of the rounds (when
-none does: the most rounds all-converged, then the most tags localized,
-then the least distance). Every
-seed's figures are reported and kept in the winner's ``policy.json``, so
-the spread is visible.
+presets by default), and :func:`pick` keeps the least distance among the
+seeds that localize what the best of them do, judged in each world and
+against the rounds' own noise. Every seed's figures are reported and kept in
+the winner's ``policy.json``, so the spread is visible.
 """
 
 from __future__ import annotations
@@ -23,6 +20,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.experiments.evaluate import evaluate
 from rlsar.experiments.results import summary
@@ -30,6 +29,7 @@ from rlsar.sim.scene import evaluation_scenes
 
 HELD_OUT_SEED = 50_000  # first seed of the held-out scenes (their own random stream)
 MIN_ALL_CONVERGED = 0.95  # share of rounds with every tag converged a pick must reach
+TIE_STANDARD_ERRORS = 2.0  # a tag deficit inside this many paired standard errors is a tie
 POLICY_FILES = ("policy.zip", "policy.json", "learning_curve.png")
 
 
@@ -43,6 +43,7 @@ class SeedFigures:
     mean_error_m: float
     converged_tags_mean: float
     worlds: dict[str, dict[str, float]] | None = None  # the same figures in each world
+    round_tags: dict[str, list[int]] | None = None  # per world: tags converged in each round
 
 
 def _train_job(job: tuple[int, dict[str, Any]]) -> dict[str, bytes]:
@@ -93,18 +94,69 @@ def train_seeds(out: Path, seeds: Sequence[int], *, ray_address: str | None = No
 
 
 def pick(figures: Sequence[SeedFigures]) -> SeedFigures:
-    """The least mean distance among seeds at ≥ MIN_ALL_CONVERGED; else the most converged.
+    """The seed that localizes what the best do, with the least travel, world by world.
 
-    Without an eligible seed: the most rounds all-converged, then the most tags
-    localized per round (where no round converges every tag, as in the
-    realistic preset, a short flight that localizes fewer tags must not win),
-    then the least distance.
+    In each world a seed stays in the running if it reaches
+    ``MIN_ALL_CONVERGED`` all-converged rounds, or, in a world where no seed
+    does (the realistic preset), if it localizes as many tags as that world's
+    leader up to the noise: the mean per-round deficit (rounds pair, they fly
+    the same scenes) within ``TIE_STANDARD_ERRORS`` standard errors. Among the
+    seeds in the running in every world (if none is: those tied on tags in
+    every world; if none is: all), the least distance wins, each world's
+    distance divided by the least any of them flew there, so that the world
+    with the longest flights does not decide alone.
     """
-    eligible = [f for f in figures if f.all_converged_share >= MIN_ALL_CONVERGED]
-    if eligible:
-        return min(eligible, key=lambda f: (f.mean_distance_m, f.seed))
-    return min(figures, key=lambda f: (-f.all_converged_share, -f.converged_tags_mean,
-                                       f.mean_distance_m, f.seed))
+    worlds = _per_world(figures)
+    kept = [f for f in figures if all(f.seed in ok for ok in (
+        _converging(worlds[w]) or _tied_on_tags(worlds[w]) for w in worlds))]
+    if not kept:
+        kept = [f for f in figures if all(f.seed in _tied_on_tags(worlds[w]) for w in worlds)]
+    kept = kept or list(figures)
+    least = {w: min(worlds[w][f.seed][0]["mean_distance_m"] for f in kept) for w in worlds}
+
+    def relative_distance(f: SeedFigures) -> float:
+        return float(np.mean([worlds[w][f.seed][0]["mean_distance_m"] / max(least[w], 1e-9)
+                              for w in worlds]))
+
+    return min(kept, key=lambda f: (relative_distance(f), f.seed))
+
+
+_World = dict[int, tuple[dict[str, float], list[int] | None]]
+
+
+def _per_world(figures: Sequence[SeedFigures]) -> dict[str, _World]:
+    """The figures by world and seed, with the per-round tags (one world "all" without ``worlds``)."""
+    out: dict[str, _World] = {}
+    for f in figures:
+        own = f.worlds or {"all": {"mean_distance_m": f.mean_distance_m,
+                                   "all_converged_share": f.all_converged_share,
+                                   "converged_tags_mean": f.converged_tags_mean}}
+        for w, values in own.items():
+            out.setdefault(w, {})[f.seed] = (values, (f.round_tags or {}).get(w))
+    return out
+
+
+def _converging(world: _World) -> set[int]:
+    return {s for s, (v, _) in world.items() if v["all_converged_share"] >= MIN_ALL_CONVERGED}
+
+
+def _tied_on_tags(world: _World) -> set[int]:
+    """Seeds whose tag deficit to the world's leader is inside the rounds' noise.
+
+    With per-round tags the deficit's standard error is that of the paired
+    differences; without them (or with one round) any deficit counts.
+    """
+    leader = max(world, key=lambda s: (world[s][0]["converged_tags_mean"], -s))
+    best, best_rounds = world[leader]
+    tied = set()
+    for s, (v, rounds) in world.items():
+        deficit, se = best["converged_tags_mean"] - v["converged_tags_mean"], 0.0
+        if rounds is not None and best_rounds is not None and len(rounds) == len(best_rounds) > 1:
+            d = np.asarray(best_rounds, dtype=float) - np.asarray(rounds, dtype=float)
+            deficit, se = float(d.mean()), float(d.std(ddof=1) / np.sqrt(d.size))
+        if deficit <= TIE_STANDARD_ERRORS * se + 1e-9:
+            tied.add(s)
+    return tied
 
 
 def held_out_figures(policies: dict[int, Path], settings: Settings, out: Path, *, rounds: int,
@@ -120,6 +172,7 @@ def held_out_figures(policies: dict[int, Path], settings: Settings, out: Path, *
     names = {f"ppo:{path}": seed for seed, path in policies.items()}
     worlds = TrainingWorlds(settings)
     per_seed: dict[int, dict[str, dict[str, float]]] = {s: {} for s in policies}
+    tags: dict[int, dict[str, list[int]]] = {s: {} for s in policies}
     for world, world_settings in zip(worlds.names, worlds.bases, strict=True):
         data = evaluate(scenes, world_settings, list(names), rounds, HELD_OUT_SEED,
                         out / "held-out" / world, max_steps=max_steps, workers=workers,
@@ -128,12 +181,14 @@ def held_out_figures(policies: dict[int, Path], settings: Settings, out: Path, *
             s = summary(rounds_of)
             per_seed[names[name]][world] = {k: s[k] for k in (
                 "mean_distance_m", "all_converged_share", "mean_error_m", "converged_tags_mean")}
+            tags[names[name]][world] = [r.converged for r in sorted(rounds_of, key=lambda r: r.seed)]
     figures = []
     for seed, by_world in per_seed.items():
         mean = {k: sum(f[k] for f in by_world.values()) / len(by_world)
                 for k in next(iter(by_world.values()))}
         figures.append(SeedFigures(seed, mean["mean_distance_m"], mean["all_converged_share"],
-                                   mean["mean_error_m"], mean["converged_tags_mean"], by_world))
+                                   mean["mean_error_m"], mean["converged_tags_mean"], by_world,
+                                   tags[seed]))
     return sorted(figures, key=lambda f: f.seed)
 
 
@@ -143,8 +198,10 @@ def selection_record(winner: SeedFigures, figures: Sequence[SeedFigures], settin
     from rlsar.planning.worlds import TrainingWorlds
 
     return {
-        "seed": winner.seed, "rule": f"least mean distance at >= {MIN_ALL_CONVERGED:.0%} all-converged "
-                                     f"on held-out scenes",
+        "seed": winner.seed,
+        "rule": f"per world: >= {MIN_ALL_CONVERGED:.0%} all-converged, or where no seed reaches it "
+                f"tags within {TIE_STANDARD_ERRORS:g} paired s.e. of the most; then the least "
+                f"distance relative to each world's least, averaged over the worlds",
         "held_out": {"scenes": "random", "first_seed": HELD_OUT_SEED, "rounds": rounds,
                      "max_steps": max_steps, "worlds": list(TrainingWorlds(settings).names)},
         "seeds": [asdict(f) for f in figures]}
