@@ -59,6 +59,10 @@ def test_train_seeds_reports_every_seed_and_ships_the_pick(tmp_path, capsys):
     assert (tmp_path / "policy.zip").read_bytes() == \
         (tmp_path / f"seed-{chosen['seed']}" / "policy.zip").read_bytes()
     table = capsys.readouterr().out
-    assert table.splitlines()[0].split()[0] == "seed" and len(table.splitlines()) == 3
+    lines = table.splitlines()  # a header, then one line per seed and world
+    assert lines[0].split()[:2] == ["seed", "world"]
+    assert [line.split()[:2] for line in lines[1:]] == [
+        ["0", "calibrated"], ["0", "realistic"], ["1", "calibrated"], ["1", "realistic"]]
+    assert all(len(s["round_tags"]["realistic"]) == 2 for s in chosen["seeds"])  # 2 held-out rounds
     assert main(["simulate", "--scene", "store", "--planner", f"ppo:{tmp_path / 'policy.zip'}",
                  "--max-steps", "1", "--no-db", "--quiet", "--json", str(tmp_path / "r.json")]) == 0

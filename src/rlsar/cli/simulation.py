@@ -221,11 +221,15 @@ def _train_seeds(out: Path, seeds: list[int], settings, held_out_rounds: int,
                     **kwargs)
     winner, figures = select(out, seeds, settings, rounds=held_out_rounds,
                              max_steps=kwargs["max_steps"], ray_address=ray_address)
-    click.echo(f"{'seed':>5}{'mean distance [m]':>19}{'every tag converged':>21}{'tags converged':>16}"
-               f"{'mean error [m]':>16}")
+    click.echo(f"{'seed':>5}  {'world':<12}{'mean distance [m]':>19}{'every tag converged':>21}"
+               f"{'tags converged':>16}{'mean error [m]':>16}")
     for f in figures:
-        click.echo(f"{f.seed:>5}{f.mean_distance_m:>19.2f}{100 * f.all_converged_share:>20.0f}%"
-                   f"{f.converged_tags_mean:>16.1f}{f.mean_error_m:>16.3f}")
+        mean = {"mean_distance_m": f.mean_distance_m, "all_converged_share": f.all_converged_share,
+                "converged_tags_mean": f.converged_tags_mean, "mean_error_m": f.mean_error_m}
+        for world, v in (f.worlds or {"all": mean}).items():
+            click.echo(f"{f.seed:>5}  {world:<12}{v['mean_distance_m']:>19.2f}"
+                       f"{100 * v['all_converged_share']:>20.0f}%{v['converged_tags_mean']:>16.1f}"
+                       f"{v['mean_error_m']:>16.3f}")
     click.echo(f"picked seed {winner.seed} (the least travel among the seeds that localize, world by "
                f"world, what the best do up to the rounds' noise)" +
                f"; wrote {out}/policy.zip and policy.json, every seed in {out}/seed-N/", err=True)
