@@ -13,8 +13,9 @@ of a tag can be read against what ten or thirty rounds resolve.
 from __future__ import annotations
 
 import json
-import math
 import sys
+
+from rlsar.experiments.results import paired_difference
 
 
 def _rounds(arg: str) -> tuple[str, dict[int, tuple[int, float]]]:
@@ -31,22 +32,15 @@ def _rounds(arg: str) -> tuple[str, dict[int, tuple[int, float]]]:
                      for r in results if r["planner"] == planner}
 
 
-def _mean_se(values: list[float]) -> tuple[float, float]:
-    n = len(values)
-    mean = sum(values) / n
-    var = sum((v - mean) ** 2 for v in values) / (n - 1) if n > 1 else math.nan
-    return mean, math.sqrt(var / n)
-
-
 def main() -> None:
     (name_a, a), (name_b, b) = (_rounds(arg) for arg in sys.argv[1:3])
     seeds = sorted(set(a) & set(b))
     if not seeds:
         raise SystemExit("the two results share no round seed")
     for label, i in (("tags converged", 0), ("distance [m]", 1)):
-        ma, _ = _mean_se([a[s][i] for s in seeds])
-        mb, _ = _mean_se([b[s][i] for s in seeds])
-        d, se = _mean_se([b[s][i] - a[s][i] for s in seeds])
+        va, vb = [a[s][i] for s in seeds], [b[s][i] for s in seeds]
+        ma, mb = sum(va) / len(va), sum(vb) / len(vb)
+        d, se = paired_difference(va, vb)
         print(f"{label}: A {ma:.2f}  B {mb:.2f}  B - A {d:+.2f} ± {se:.2f} (s.e., {len(seeds)} rounds)")
     print(f"A = {name_a}\nB = {name_b}")
 

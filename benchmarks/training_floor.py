@@ -61,17 +61,23 @@ def main() -> None:
     kernel_s: dict[str, float] = defaultdict(float)
     step_s: dict[str, float] = defaultdict(float)
     count: dict[str, int] = defaultdict(int)
+    fine_s: dict[str, float] = defaultdict(float)
     preset = [""]
     fast = hologram.KERNELS["fast"]
 
     def counted(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
         t = time.perf_counter()
         out = fast(points, groups)
-        kernel_s[preset[0]] += time.perf_counter() - t
+        dt = time.perf_counter() - t
+        kernel_s[preset[0]] += dt
         terms[preset[0]] += groups.n_reads * points.shape[0]
+        if points.shape[0] != voxels:  # the sub-voxel refinement's grid
+            fine_s[preset[0]] += dt
         return out
 
     obs, _ = env.reset(seed=0)  # fills the pool: not counted
+    assert env.session is not None
+    voxels = env.session.localizer.points.shape[0]
     hologram.KERNELS["fast"] = counted
     env.session.localizer._kernel = counted
     for _ in range(steps):
@@ -96,7 +102,8 @@ def main() -> None:
         floor += INTERACTIONS * share * kernel_s[name] / n / cores
         print(f"  {name}: {n} steps ({share:.0%}), {terms[name] / n:.3g} terms/step, "
               f"{step_s[name] / n * 1000:.0f} ms/step, {kernel_s[name] / n * 1000:.0f} ms of it "
-              f"in the kernel at {terms[name] / kernel_s[name]:.3g} terms/s")
+              f"in the kernel at {terms[name] / kernel_s[name]:.3g} terms/s "
+              f"({fine_s[name] / n * 1000:.0f} ms on the refinement grid)")
     print(f"kernel floor for {INTERACTIONS:,} interactions on {cores} cores: {floor / 60:.1f} min")
 
 

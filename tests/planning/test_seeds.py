@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from rlsar.cli import main
+from rlsar.experiments.results import paired_difference
 from rlsar.experiments.selection import SeedFigures, pick
 
 SMALL_WORLDS = Path(__file__).resolve().parents[1] / "small_worlds.toml"  # cheap training worlds
@@ -38,6 +39,12 @@ def test_the_pick_treats_tag_differences_inside_the_rounds_noise_as_ties():
     assert pick([_two_worlds(0, 10.0, 60.0, leader),
                  _two_worlds(1, 9.0, 50.0, always_one_less)]).seed == 0
 
+
+
+def test_a_paired_difference_has_the_standard_error_of_the_per_round_differences():
+    mean, se = paired_difference([1, 2, 3], [2, 4, 3])  # differences 1, 2, 0
+    assert mean == pytest.approx(1.0) and se == pytest.approx(1 / np.sqrt(3))
+    assert paired_difference([5], [7]) == (2.0, 0.0)  # one round: nothing to tell the noise by
 
 def test_the_pick_weighs_each_worlds_distance_against_that_worlds_least():
     tags = [9, 4, 11, 7, 12, 6, 10, 5, 8, 9]

@@ -204,3 +204,16 @@ def summary(rounds: Sequence[RoundResult]) -> dict[str, float]:
         "converged_error_mean_m": float(conv.mean()) if conv.size else float("nan"),
         "converged_error_p90_m": float(np.percentile(conv, 90)) if conv.size else float("nan"),
     }
+
+
+def paired_difference(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+    """Mean of the per-round differences b − a and its standard error (σ/√n).
+
+    Round i of two planners flies the same scene with the same seed, so the
+    differences pair; with fewer than two rounds the standard error is 0.
+    """
+    d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+    if d.size == 0:
+        raise ValueError("no rounds to compare")
+    se = float(d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else 0.0
+    return float(d.mean()), se

@@ -24,7 +24,7 @@ import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.experiments.evaluate import evaluate
-from rlsar.experiments.results import summary
+from rlsar.experiments.results import paired_difference, summary
 from rlsar.sim.scene import evaluation_scenes
 
 HELD_OUT_SEED = 50_000  # first seed of the held-out scenes (their own random stream)
@@ -151,9 +151,8 @@ def _tied_on_tags(world: _World) -> set[int]:
     tied = set()
     for s, (v, rounds) in world.items():
         deficit, se = best["converged_tags_mean"] - v["converged_tags_mean"], 0.0
-        if rounds is not None and best_rounds is not None and len(rounds) == len(best_rounds) > 1:
-            d = np.asarray(best_rounds, dtype=float) - np.asarray(rounds, dtype=float)
-            deficit, se = float(d.mean()), float(d.std(ddof=1) / np.sqrt(d.size))
+        if rounds is not None and best_rounds is not None and len(rounds) == len(best_rounds):
+            deficit, se = paired_difference(rounds, best_rounds)
         if deficit <= TIE_STANDARD_ERRORS * se + 1e-9:
             tied.add(s)
     return tied
