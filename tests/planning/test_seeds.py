@@ -5,10 +5,19 @@ import numpy as np
 import pytest
 
 from rlsar.cli import main
+from rlsar.config import load_settings
 from rlsar.experiments.results import paired_difference
-from rlsar.experiments.selection import SeedFigures, pick
+from rlsar.experiments.selection import (
+    HELD_OUT_SEED,
+    SeedFigures,
+    held_out_scenes,
+    held_out_tag_counts,
+    pick,
+)
+from rlsar.sim.scene import evaluation_scenes
 
 SMALL_WORLDS = Path(__file__).resolve().parents[1] / "small_worlds.toml"  # cheap training worlds
+THESIS_WORLD = Path(__file__).resolve().parents[2] / "benchmarks" / "thesis_world.toml"
 
 
 def test_the_pick_is_the_least_distance_among_seeds_that_converge_every_tag():
@@ -51,6 +60,17 @@ def test_the_pick_weighs_each_worlds_distance_against_that_worlds_least():
     # mean metres favour seed 0 (35 against 36); per world it is 25 % longer in one and level in the other
     a, b = _two_worlds(0, 10.0, 60.0, tags), _two_worlds(1, 8.0, 64.0, tags)
     assert a.mean_distance_m < b.mean_distance_m and pick([a, b]).seed == 1
+
+
+def test_held_out_scenes_span_the_training_tag_counts():
+    scenes = held_out_scenes(10, load_settings("calibrated"))  # [train] tags = [5, 50]
+    sizes = [len(s.tags) for s in scenes]
+    assert sizes == held_out_tag_counts(10, load_settings("calibrated"))
+    assert sizes == sorted(sizes) and sizes[0] <= 10 and sizes[-1] >= 45
+    assert len({s.extra["name"] for s in scenes}) == 10
+    # a one-value range (the thesis world) keeps the 15-tag scenes of the evaluation stream
+    fixed = held_out_scenes(3, load_settings(str(THESIS_WORLD)))
+    assert [s.tags for s in fixed] == [s.tags for s in evaluation_scenes(3, HELD_OUT_SEED)]
 
 @pytest.mark.slow  # two tiny trainings and their held-out rounds
 def test_train_seeds_reports_every_seed_and_ships_the_pick(tmp_path, capsys):

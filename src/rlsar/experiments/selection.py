@@ -4,11 +4,12 @@ Two trainings of the same command can differ by metres of travel, so one seed
 decides nothing. K policies are trained (seeds ``seed … seed + K − 1``, in
 turn here or as tasks on a Ray cluster), each is flown on held-out random
 scenes that no training episode saw (the evaluation scene stream, from
-``HELD_OUT_SEED``) in every world of ``[train] worlds`` (both simulator
-presets by default), and :func:`pick` keeps the least distance among the
-seeds that localize what the best of them do, judged in each world and
-against the rounds' own noise. Every seed's figures are reported and kept in
-the winner's ``policy.json``, so the spread is visible.
+``HELD_OUT_SEED``, their tag counts spread over ``[train] tags``) in every
+world of ``[train] worlds`` (both simulator presets by default), and
+:func:`pick` keeps the least distance among the seeds that localize what the
+best of them do, judged in each world and against the rounds' own noise.
+Every seed's figures are reported and kept in the winner's ``policy.json``,
+so the spread is visible.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.experiments.evaluate import evaluate
 from rlsar.experiments.results import paired_difference, summary
+from rlsar.records.scene import Scene
 from rlsar.sim.scene import evaluation_scenes
 
 HELD_OUT_SEED = 50_000  # first seed of the held-out scenes (their own random stream)
@@ -158,6 +160,22 @@ def _tied_on_tags(world: _World) -> set[int]:
     return tied
 
 
+def held_out_tag_counts(rounds: int, settings: Settings) -> list[int]:
+    """Round i's tag count: evenly spread over ``[train] tags``, so that every size is judged.
+
+    The midpoints of ``rounds`` equal slices of the range, rounded: 10 rounds of
+    the default 5-50 give 7, 11, 16, ... 48; a one-value range gives it every round.
+    """
+    lo, hi = (int(v) for v in settings.train.tags)
+    return [int(round(lo - 0.5 + (hi - lo + 1) * (i + 0.5) / rounds)) for i in range(rounds)]
+
+
+def held_out_scenes(rounds: int, settings: Settings) -> list[Scene]:
+    """The held-out random scenes: scene i from seed ``HELD_OUT_SEED`` + i, of its tag count."""
+    return [evaluation_scenes(1, HELD_OUT_SEED + i, n)[0]
+            for i, n in enumerate(held_out_tag_counts(rounds, settings))]
+
+
 def held_out_figures(policies: dict[int, Path], settings: Settings, out: Path, *, rounds: int,
                      max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
                      ray_address: str | None = None) -> list[SeedFigures]:
@@ -167,7 +185,7 @@ def held_out_figures(policies: dict[int, Path], settings: Settings, out: Path, *
     """
     from rlsar.planning.worlds import TrainingWorlds
 
-    scenes = evaluation_scenes(rounds, HELD_OUT_SEED)
+    scenes = held_out_scenes(rounds, settings)
     names = {f"ppo:{path}": seed for seed, path in policies.items()}
     worlds = TrainingWorlds(settings)
     per_seed: dict[int, dict[str, dict[str, float]]] = {s: {} for s in policies}
@@ -202,6 +220,7 @@ def selection_record(winner: SeedFigures, figures: Sequence[SeedFigures], settin
                 f"tags within {TIE_STANDARD_ERRORS:g} paired s.e. of the most; then the least "
                 f"distance relative to each world's least, averaged over the worlds",
         "held_out": {"scenes": "random", "first_seed": HELD_OUT_SEED, "rounds": rounds,
+                     "tags": held_out_tag_counts(rounds, settings),
                      "max_steps": max_steps, "worlds": list(TrainingWorlds(settings).names)},
         "seeds": [asdict(f) for f in figures]}
 
