@@ -62,6 +62,19 @@ def test_the_pick_weighs_each_worlds_distance_against_that_worlds_least():
     assert a.mean_distance_m < b.mean_distance_m and pick([a, b]).seed == 1
 
 
+
+def test_where_every_seed_is_behind_in_some_world_the_pick_weighs_tags_per_world():
+    # seed 0 localizes 1 more of 26 calibrated tags every round, seed 1 2 more of 16 realistic ones
+    a = _two_worlds(0, 17.0, 50.0, [14] * 10)
+    b = _two_worlds(1, 27.0, 70.0, [16] * 10)
+    a.worlds["calibrated"]["converged_tags_mean"] = 26.0
+    b.worlds["calibrated"]["converged_tags_mean"] = 25.0
+    a.round_tags["calibrated"], b.round_tags["calibrated"] = [26] * 10, [25] * 10
+    for f in (a, b):
+        f.worlds["calibrated"]["all_converged_share"] = 0.7
+    # relative tags: seed 0 (1 + 14/16) / 2 = 0.94, seed 1 (25/26 + 1) / 2 = 0.98: 1, though it flies more
+    assert pick([a, b]).seed == 1
+
 def test_held_out_scenes_span_the_training_tag_counts():
     scenes = held_out_scenes(10, load_settings("calibrated"))  # [train] tags = [5, 50]
     sizes = [len(s.tags) for s in scenes]

@@ -100,27 +100,30 @@ def pick(figures: Sequence[SeedFigures]) -> SeedFigures:
 
     In each world a seed stays in the running if it reaches
     ``MIN_ALL_CONVERGED`` all-converged rounds, or, in a world where no seed
-    does (the realistic preset), if it localizes as many tags as that world's
-    leader up to the noise: the mean per-round deficit (rounds pair, they fly
-    the same scenes) within ``TIE_STANDARD_ERRORS`` standard errors. Among the
-    seeds in the running in every world (if none is: those tied on tags in
-    every world; if none is: all), the least distance wins, each world's
-    distance divided by the least any of them flew there, so that the world
-    with the longest flights does not decide alone.
+    does (the realistic preset, large scenes), if it localizes as many tags as
+    that world's leader up to the noise: the mean per-round deficit (rounds
+    pair, they fly the same scenes) within ``TIE_STANDARD_ERRORS`` standard
+    errors. Among the seeds in the running in every world the least distance
+    wins, each world's distance divided by the least any of them flew there,
+    so that the world with the longest flights does not decide alone. If no
+    seed is in the running everywhere (each is behind in some world), the
+    seeds in the running in the most worlds compete on tags first: each
+    world's tags divided by its leader's, averaged over the worlds.
     """
     worlds = _per_world(figures)
-    kept = [f for f in figures if all(f.seed in ok for ok in (
-        _converging(worlds[w]) or _tied_on_tags(worlds[w]) for w in worlds))]
-    if not kept:
-        kept = [f for f in figures if all(f.seed in _tied_on_tags(worlds[w]) for w in worlds)]
-    kept = kept or list(figures)
+    running = {w: _converging(worlds[w]) or _tied_on_tags(worlds[w]) for w in worlds}
+    places = {f.seed: sum(f.seed in running[w] for w in worlds) for f in figures}
+    kept = [f for f in figures if places[f.seed] == max(places.values())]
     least = {w: min(worlds[w][f.seed][0]["mean_distance_m"] for f in kept) for w in worlds}
+    most = {w: max(v["converged_tags_mean"] for v, _ in worlds[w].values()) for w in worlds}
 
-    def relative_distance(f: SeedFigures) -> float:
-        return float(np.mean([worlds[w][f.seed][0]["mean_distance_m"] / max(least[w], 1e-9)
-                              for w in worlds]))
+    def relative(f: SeedFigures, key: str, best: dict[str, float]) -> float:
+        return float(np.mean([worlds[w][f.seed][0][key] / max(best[w], 1e-9) for w in worlds]))
 
-    return min(kept, key=lambda f: (relative_distance(f), f.seed))
+    if max(places.values()) == len(worlds):
+        return min(kept, key=lambda f: (relative(f, "mean_distance_m", least), f.seed))
+    return min(kept, key=lambda f: (-relative(f, "converged_tags_mean", most),
+                                    relative(f, "mean_distance_m", least), f.seed))
 
 
 _World = dict[int, tuple[dict[str, float], list[int] | None]]
@@ -218,7 +221,8 @@ def selection_record(winner: SeedFigures, figures: Sequence[SeedFigures], settin
         "seed": winner.seed,
         "rule": f"per world: >= {MIN_ALL_CONVERGED:.0%} all-converged, or where no seed reaches it "
                 f"tags within {TIE_STANDARD_ERRORS:g} paired s.e. of the most; then the least "
-                f"distance relative to each world's least, averaged over the worlds",
+                f"distance relative to each world's least, averaged over the worlds (where no "
+                f"seed passes in every world: the most tags relative to each world's most first)",
         "held_out": {"scenes": "random", "first_seed": HELD_OUT_SEED, "rounds": rounds,
                      "tags": held_out_tag_counts(rounds, settings),
                      "max_steps": max_steps, "worlds": list(TrainingWorlds(settings).names)},
