@@ -7,7 +7,9 @@ several planners, the planner's name). Rounds of the same seed fly the same
 scene, so the per-round differences B − A of tags converged and of distance
 are paired; the script prints their means with the standard error of the
 mean (σ/√n) over the seeds both flew, so that a difference of a few tenths
-of a tag can be read against what ten or thirty rounds resolve.
+of a tag can be read against what ten or thirty rounds resolve. Where the
+rounds' scenes differ in size (``train --seeds``' held-out scenes), the
+means are also given per band of tag counts.
 """
 
 from __future__ import annotations
@@ -17,8 +19,10 @@ import sys
 
 from rlsar.experiments.results import paired_difference
 
+SIZE_BANDS = ((1, 20), (21, 35), (36, 10**6))  # tags per scene
 
-def _rounds(arg: str) -> tuple[str, dict[int, tuple[int, float]]]:
+
+def _rounds(arg: str) -> tuple[str, dict[int, tuple[int, float, int]]]:
     path, _, name = arg.partition(".json:")
     path = path if path.endswith(".json") else path + ".json"
     results = json.load(open(path))["results"]
@@ -28,7 +32,7 @@ def _rounds(arg: str) -> tuple[str, dict[int, tuple[int, float]]]:
         raise SystemExit(f"{path}: no planner {planner!r} (has {', '.join(names)})")
     if not name and len(names) > 1:
         raise SystemExit(f"{path}: holds {', '.join(names)}; name one as {path}:PLANNER")
-    return planner, {r["seed"]: (int(r["converged"]), float(r["total_distance_m"]))
+    return planner, {r["seed"]: (int(r["converged"]), float(r["total_distance_m"]), len(r["errors"]))
                      for r in results if r["planner"] == planner}
 
 
@@ -42,6 +46,14 @@ def main() -> None:
         ma, mb = sum(va) / len(va), sum(vb) / len(vb)
         d, se = paired_difference(va, vb)
         print(f"{label}: A {ma:.2f}  B {mb:.2f}  B - A {d:+.2f} ± {se:.2f} (s.e., {len(seeds)} rounds)")
+    sizes = {a[s][2] for s in seeds}
+    for lo, hi in SIZE_BANDS if len(sizes) > 1 else ():
+        band = [s for s in seeds if lo <= a[s][2] <= hi]
+        if band:
+            k = len(band)
+            print(f"  {lo}-{min(hi, max(sizes))} tags ({k} rounds): "
+                  f"A {sum(a[s][0] for s in band) / k:.1f} tags in {sum(a[s][1] for s in band) / k:.1f} m, "
+                  f"B {sum(b[s][0] for s in band) / k:.1f} tags in {sum(b[s][1] for s in band) / k:.1f} m")
     print(f"A = {name_a}\nB = {name_b}")
 
 
