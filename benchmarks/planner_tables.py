@@ -1,8 +1,9 @@
 """Planner tables of docs/results.md from several ``rlsar evaluate`` runs of one scene and config.
 
-    python benchmarks/planner_tables.py [--reference PLANNER] DIR [DIR ...]
+    python benchmarks/planner_tables.py [--reference PLANNER] DIR[=NAME] [DIR[=NAME] ...]
 
-Every DIR holds a ``results.json``; runs made with the same ``--seed`` share
+Every DIR holds a ``results.json`` (``=NAME`` renames its ``ppo`` planner, e.g.
+the runs of a policy made while it shipped, as ``ppo``); runs made with the same ``--seed`` share
 round i's seed and scene, so their rounds can stand side by side. Every
 ratio compares the same rounds: ``÷ hindsight`` uses the rounds the
 hindsight bound flew, ``÷ ppo`` (a baseline's distance over PPO's, as the
@@ -31,12 +32,12 @@ def main() -> None:
     reference = "ppo"
     if args[:1] == ["--reference"]:
         reference, args = args[1], args[2:]
-    runs = [Evaluation.from_json(json.loads((Path(d) / "results.json").read_text()))
-            for d in args]
     by: dict[str, list[RoundResult]] = {}
-    for run in runs:
+    for arg in args:
+        folder, _, rename = arg.partition("=")
+        run = Evaluation.from_json(json.loads((Path(folder) / "results.json").read_text()))
         for planner, rounds in run.by_planner().items():
-            by.setdefault(planner, []).extend(rounds)
+            by.setdefault(rename if rename and planner == "ppo" else planner, []).extend(rounds)
     bound = {r.round for r in by.get("hindsight", [])}
     ppo = {r.round for r in by.get(reference, [])}
     print("| planner | rounds | mean distance [m] | ÷ hindsight | ÷ ppo | tags converged (mean) "
