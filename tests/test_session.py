@@ -112,6 +112,9 @@ def test_simulate_json_follows_spec_and_records_tau_init_alone(tmp_path):
     loc = {t["epc"]: t for t in json.loads(again.read_text())["tags"]}
     for t in data["tags"]:
         assert (loc[t["epc"]]["x"], loc[t["epc"]]["y"]) == (t["x"], t["y"])
+        # every key of the localize entry is in the simulate entry (the region among them)
+        assert set(loc[t["epc"]]) <= set(t), set(loc[t["epc"]]) - set(t)
+        assert t["region"] == loc[t["epc"]]["region"]
 
 
 @pytest.mark.parametrize(

@@ -74,11 +74,14 @@ class Episode:
 
 
 _KEY_ORDER = ("epc", "x", "y", "z", "truth", "error_m", "converged", "cx", "cy", "cz", "dop",
-              "reads", "los")
+              "region", "reads", "los")
 
 
 def _order(entry: dict[str, Any]) -> dict[str, Any]:
-    return {k: entry[k] for k in _KEY_ORDER if k in entry}
+    """Every key of the entry: the usual ones in a fixed order, any other after them."""
+    ordered = {k: entry[k] for k in _KEY_ORDER if k in entry}
+    ordered.update((k, v) for k, v in entry.items() if k not in ordered)
+    return ordered
 
 
 def run_episode(
