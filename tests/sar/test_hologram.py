@@ -3,7 +3,13 @@ import pytest
 
 from rlsar.config import GridConfig, RegionConfig, Settings
 from rlsar.sar.groups import CoherentGroups
-from rlsar.sar.hologram import VoxelGrid, bin_reads, holograms_fast, holograms_reference
+from rlsar.sar.hologram import (
+    FloorImage,
+    VoxelGrid,
+    bin_reads,
+    holograms_fast,
+    holograms_reference,
+)
 
 
 def test_thesis_grid_has_31_21_9_voxels():
@@ -14,8 +20,9 @@ def test_thesis_grid_has_31_21_9_voxels():
     assert flat.shape == (151, 101, 1) and flat.zs.tolist() == [0.5]
 
 
-@pytest.mark.parametrize("n_groups", [1, 4])
-def test_fast_kernel_equals_reference(n_groups):
+@pytest.mark.parametrize(("n_groups", "floor"), [(1, None), (4, None), (4, FloorImage(0.4, 0.0, 1)),
+                                                 (2, FloorImage(0.3, -0.1, 2))])
+def test_fast_kernel_equals_reference(n_groups, floor):
     rng = np.random.default_rng(3)
     n = 600
     pos = np.column_stack([rng.uniform(0, 3, n), rng.uniform(0, 2, n), np.full(n, 2.4)])
@@ -24,8 +31,8 @@ def test_fast_kernel_equals_reference(n_groups):
     groups = CoherentGroups(pos, rng.uniform(0, 2 * np.pi, n),
                             rng.uniform(37, 39, n), offsets, amplitude=rng.uniform(0.5, 3, n))
     points = VoxelGrid.from_settings(RegionConfig(), GridConfig(0.25, 0.25, 0.4)).points()
-    ref = holograms_reference(points, groups)
-    fast = holograms_fast(points, groups)
+    ref = holograms_reference(points, groups, floor)
+    fast = holograms_fast(points, groups, floor)
     assert fast.shape == (n_groups, points.shape[0])
     sizes = np.diff(offsets)[:, None]
     np.testing.assert_allclose(fast / sizes, ref / sizes, atol=1e-5, rtol=0)  # complex sums
@@ -79,3 +86,28 @@ def test_binning_never_crosses_a_group_or_a_wavenumber_and_zero_is_off():
     assert binned.sizes.tolist() == [1, 2]  # group 0 whole; group 1 split at the channel change
     np.testing.assert_allclose(binned.weights(), [np.abs(np.exp(1j * groups.phase_rad[a:b]).sum())
                                                    for a, b in [(0, 100), (100, 150), (150, 300)]])
+
+
+@pytest.mark.parametrize("multiple", [1, 2])
+def test_the_floor_image_in_the_steering_phase_makes_bounced_reads_coherent_at_the_tag(multiple):
+    """Reads with a floor bounce (Γ = 0.35, a cos^3.5 antenna) sum coherently only under the model."""
+    tag = np.array([1.23, 0.87, 0.55])
+    gx, gy = np.meshgrid(np.linspace(0.3, 2.3, 40), np.linspace(0.0, 1.8, 30))
+    pos = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, 2.4)])
+    lam, q = 0.3276, 3.5
+    r0 = np.linalg.norm(pos - tag, axis=1)
+    rp = np.linalg.norm(pos - tag * [1, 1, -1], axis=1)
+    gain = (((2.4 + tag[2]) / rp) / ((2.4 - tag[2]) / r0)) ** (q / 2)
+    h = 1 + 0.35 * gain * r0 / rp * np.exp(-1j * 2 * np.pi / lam * (rp - r0))
+    phase = multiple * (4 * np.pi / lam * r0 - np.angle(h * h))
+    groups = CoherentGroups(pos, phase, np.full(pos.shape[0], multiple * 4 * np.pi / lam),
+                            np.array([0, pos.shape[0]]))
+    at_tag = tag[None, :]
+    n = pos.shape[0]
+    plain = abs(holograms_reference(at_tag, groups)[0, 0]) / n
+    model = FloorImage(0.35, 0.0, multiple, q)
+    assert abs(holograms_reference(at_tag, groups, model)[0, 0]) / n == pytest.approx(1.0, abs=1e-9)
+    assert abs(holograms_fast(at_tag, groups, model)[0, 0]) / n == pytest.approx(1.0, abs=1e-4)
+    assert plain < 0.99  # the bounce does decohere the direct-path sum
+    wrong = abs(holograms_reference(at_tag, groups, FloorImage(0.1, 0.0, multiple, q))[0, 0]) / n
+    assert plain < wrong < 0.999  # a coefficient that is off helps less

@@ -140,3 +140,39 @@ def test_reference_kernel_setting_gives_same_estimates():
     fast = Localizer(Settings()).update(log)[0]
     ref = Localizer(Settings().replace("sar", kernel="reference")).update(log)[0]
     assert fast.position == ref.position and fast.interval == ref.interval
+
+
+def _raster_of_one_channel():
+    """A 7-line raster, one channel, noise-free, no multipath: a channel's sum has narrow lobes."""
+    from rlsar.config import load_settings
+    from rlsar.records import Move
+    from rlsar.sim.scanner import SimScanner
+    from rlsar.sim.scene import random_scene, settings_for_scene
+
+    scene = random_scene(15, rng=np.random.default_rng([77, 0]))
+    settings = settings_for_scene(load_settings("realistic"), scene).replace(
+        "sim", hopping=False, multipath=False, phase_noise_rad=0.0, distance_noise_m=0.0)
+    moves = []
+    for k, y in enumerate(np.linspace(0.1, 1.9, 7)):
+        xs = (0.1, 2.9) if k % 2 == 0 else (2.9, 0.1)
+        moves += [Move(xs[0], y, 3000, True), Move(xs[1], y, 3000, True)]
+    log = SimScanner(scene, settings, rng=np.random.default_rng(0)).scan(moves)
+    truth = {t.epc: (t.x, t.y, t.z) for t in scene.tags}
+    return settings, log, truth
+
+
+@pytest.mark.slow  # about 5 s
+def test_refining_several_candidates_finds_the_lobe_the_coarse_argmax_misses():
+    settings, log, truth = _raster_of_one_channel()
+    far = {}
+    for k in (1, 4):
+        estimates = Localizer(settings.replace("sar", refine_candidates=k), truth).update(log)
+        far[k] = sum(np.linalg.norm(err) > 0.1 for err in _errors(estimates, truth).values())
+    assert far[1] >= 3 and far[4] <= 1, far  # 0.1 m voxels sample a 3 cm lobe wherever they fall
+    # the lobe box: a few centimetres across x and y on a lone lobe, and it holds the tag
+    lobes = settings.replace("sar", refine_candidates=4, region_box="lobes")
+    estimates = Localizer(lobes, truth).update(log)
+    errors = _errors(estimates, truth)
+    held = [e for e in estimates if np.all(errors[e.epc] <= np.array(e.region) / 2)]
+    assert len(held) >= 13
+    assert np.median([e.region[0] for e in estimates]) < 0.15

@@ -70,9 +70,13 @@ class RegionConfig:
     x: Span = _span(0.0, 3.0)  # [m]
     y: Span = _span(0.0, 2.0)  # [m]
     z: Span = _span(0.0, 1.6)  # [m]
+    floor_z: float = 0.0  # [m] height of the floor that reflects (the world frame's z = 0)
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
+        if not self.floor_z <= self.z[0]:
+            raise ConfigError(f"region.floor_z: {self.floor_z} m is above the bottom of the region "
+                              f"(region.z from {self.z[0]} m); tags stand on or above the floor")
         for key in ("x", "y", "z"):
             lo, hi = getattr(self, key)
             if hi < lo:
@@ -151,12 +155,16 @@ class SarConfig:
     interval_scale: str = "amplitude"  # "amplitude": 20·log10 P; "power": 10·log10 P
     refine: bool = False  # sub-voxel refinement of the peak on a finer local grid
     refine_factor: int = 5  # the refinement grid divides each voxel this many times
+    refine_candidates: int = 1  # local maxima of P_m refined, highest first; the best refined one wins
     kernel: str = "fast"  # "fast" (numba) or "reference" (numpy)
     bin_wavelengths: float = 1 / 16  # reads within this much travel, in λ, enter eq. 3.8 as one sum; 0: off
     region_db: float = -0.75  # [dB] below the peak: the voxels the region encloses whole
+    region_box: str = "voxels"  # the box the region scales: "voxels" of P_m, or "lobes" of the refinement
     region_level: float = 0.9  # coverage the reported region aims at (docs/pipeline.md, "Region")
     region_sigma: float = 0.473  # spread of the error over the interval's voxel box; 0.473: the box itself
     max_memory_mb: float = 4096.0  # [MiB] a configuration estimated to need more is refused
+    floor_reflection: float = 0.0  # Γ of the floor image in the steering phase (docs/pipeline.md); 0: off
+    floor_pattern_exponent: float = 0.0  # q of the reader antenna's cos^q power pattern in the floor image
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -169,7 +177,13 @@ class SarConfig:
         _choice("sar.interval_scale", self.interval_scale, ("amplitude", "power"))
         if self.refine_factor < 2:
             raise ConfigError(f"sar.refine_factor: must be at least 2, got {self.refine_factor}")
+        if not 1 <= self.refine_candidates <= 64:
+            raise ConfigError(f"sar.refine_candidates: must be in [1, 64], got {self.refine_candidates}")
         _choice("sar.kernel", self.kernel, ("fast", "reference"))
+        _choice("sar.region_box", self.region_box, ("voxels", "lobes"))
+        if self.region_box == "lobes" and not self.refine:
+            raise ConfigError("sar.region_box: \"lobes\" needs sar.refine = true (the lobes are "
+                              "the refinement's)")
         if not 0 <= self.bin_wavelengths <= 0.125:
             raise ConfigError(f"sar.bin_wavelengths: must be in [0, 0.125], got {self.bin_wavelengths}")
         if not self.region_db < 0:
@@ -178,6 +192,8 @@ class SarConfig:
             raise ConfigError(f"sar.region_level: must be in (0, 1), got {self.region_level}")
         _positive("sar.region_sigma", self.region_sigma)
         _positive("sar.max_memory_mb", self.max_memory_mb)
+        if not 0 <= self.floor_reflection <= 0.7:
+            raise ConfigError(f"sar.floor_reflection: must be in [0, 0.7], got {self.floor_reflection}")
 
     @property
     def interval_ratio(self) -> float:

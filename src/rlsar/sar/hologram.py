@@ -24,6 +24,7 @@ antenna covers within a bin.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -80,12 +81,38 @@ def _axis(lo: float, hi: float, step: float) -> np.ndarray:
     return np.round(lo + step * np.arange(n), 9)
 
 
-def holograms_reference(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
+@dataclass(frozen=True)
+class FloorImage:
+    """The floor bounce in the steering phase of eq. 3.8 (docs/pipeline.md, "Floor image").
+
+    A tag at v over a reflecting floor at height ``z`` is also seen through its
+    image v' = (x, y, 2z − v_z): one way, the channel is
+    h = 1 + Γ (r0/r') e^{−j k1 (r' − r0)} (r0 = |a − v|, r' = |a − v'|,
+    k1 = 2π/λ), and the reader's round-trip phase is 2 k1 r0 − arg(h²). The
+    kernels then compare each read with that phase instead of 2 k1 r0:
+    the term of eq. 3.8 is multiplied by (h̄/|h|)^(2m), where m = 2 when the
+    compared phase is doubled (π-ambiguous reader in channel mode), else 1.
+
+    Attributes:
+        reflection: Γ, the floor's amplitude reflection coefficient, in [0, 0.7].
+        z: the floor's height [m].
+        phase_multiple: m above (1, or 2 for doubled phases).
+    """
+
+    reflection: float
+    z: float = 0.0
+    phase_multiple: int = 1
+    pattern_exponent: float = 0.0
+
+
+def holograms_reference(points: np.ndarray, groups: CoherentGroups,
+                        floor: FloorImage | None = None) -> np.ndarray:
     """The sums S_g(v) of eq. 3.8 for every group, plain numpy.
 
     Args:
         points: voxel centres, shape (M, 3) [m].
         groups: the tag's coherent groups.
+        floor: the floor image in the steering phase, or ``None`` for the direct path alone.
 
     Returns:
         Complex sums, shape (G, M), complex128; P_g = |S_g| / N_g.
@@ -99,22 +126,36 @@ def holograms_reference(points: np.ndarray, groups: CoherentGroups) -> np.ndarra
             hi = min(b, lo + step)
             diff = groups.positions[lo:hi, None, :] - points[None, :, :]
             dist = np.sqrt(np.einsum("rvk,rvk->rv", diff, diff))
-            arg = groups.wavenumber[lo:hi, None] * dist - groups.phase_rad[lo:hi, None]
-            acc += (groups.weights()[lo:hi, None] * np.exp(1j * arg)).sum(axis=0)
+            k = groups.wavenumber[lo:hi, None]
+            arg = k * dist - groups.phase_rad[lo:hi, None]
+            term = groups.weights()[lo:hi, None] * np.exp(1j * arg)
+            if floor is not None and floor.reflection > 0:
+                image = points * np.array([1.0, 1.0, -1.0]) + np.array([0.0, 0.0, 2.0 * floor.z])
+                d_img = groups.positions[lo:hi, None, :] - image[None, :, :]
+                r_img = np.sqrt(np.einsum("rvk,rvk->rv", d_img, d_img))
+                k1 = k / (2 * floor.phase_multiple)
+                az = groups.positions[lo:hi, None, 2]
+                ratio = ((az - image[None, :, 2]) / r_img) / np.maximum((az - points[None, :, 2]) / dist, 1e-6)
+                gain = ratio ** (floor.pattern_exponent / 2)
+                h = 1.0 + floor.reflection * gain * dist / r_img * np.exp(-1j * k1 * (r_img - dist))
+                term *= (np.conj(h) / np.abs(h)) ** (2 * floor.phase_multiple)
+            acc += term.sum(axis=0)
         out[g] = acc
     return out
 
 
-def holograms_fast(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
+def holograms_fast(points: np.ndarray, groups: CoherentGroups,
+                   floor: FloorImage | None = None) -> np.ndarray:
     """The sums of eq. 3.8, compiled with numba in single precision (complex128 out).
 
     Equal to the reference to about 1e-5 of the group's read count: the phase of
     each term is off by about 1e-5 rad, against 0.087 rad of reader noise.
+    With a ``floor``, the steering phase includes the floor image (:class:`FloorImage`).
     """
     if groups.n_groups == 0:
         return np.zeros((0, points.shape[0]), dtype=np.complex128)
     f32 = np.float32
-    return _holograms_numba(
+    args = (
         *(np.ascontiguousarray(points[:, i], dtype=f32) for i in range(3)),
         *(np.ascontiguousarray(groups.positions[:, i], dtype=f32) for i in range(3)),
         np.ascontiguousarray(groups.phase_rad, dtype=f32),
@@ -122,6 +163,10 @@ def holograms_fast(points: np.ndarray, groups: CoherentGroups) -> np.ndarray:
         np.ascontiguousarray(groups.weights(), dtype=f32),
         np.ascontiguousarray(groups.offsets, dtype=np.int64),
     )
+    if floor is None or floor.reflection <= 0:
+        return _holograms_numba(*args)
+    return _holograms_floor_numba(*args, f32(floor.reflection), f32(floor.z),
+                                  int(floor.phase_multiple), f32(floor.pattern_exponent / 2))
 
 
 def bin_reads(groups: CoherentGroups, bin_m: float) -> CoherentGroups:
@@ -238,6 +283,17 @@ def _modulus(z):  # pragma: no cover - jitted
 
 KERNELS = {"reference": holograms_reference, "fast": holograms_fast}
 
+
+def floor_kernel(kernel, settings):
+    """``kernel`` with the floor image of the settings (``[sar] floor_reflection``) bound, if any."""
+    gamma = settings.sar.floor_reflection
+    if gamma <= 0:
+        return kernel
+    doubled = settings.sar.combine != "clusters" and settings.radio.phase_range == "pi"
+    floor = FloorImage(gamma, settings.region.floor_z, 2 if doubled else 1,
+                       settings.sar.floor_pattern_exponent)
+    return functools.partial(kernel, floor=floor)
+
 _TWO_PI = np.float32(2.0 * math.pi)
 _INV_TWO_PI = np.float32(1.0 / (2.0 * math.pi))
 _F = np.float32  # every constant of the kernel in single precision: a float64 literal would promote
@@ -290,6 +346,69 @@ def _holograms_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets)
                     s, c = _F(2.0) * s * c, c * c - s * s
                     re[v] += w * c
                     im[v] += w * s
+            for v in range(v1 - v0):
+                out[g, v0 + v] = complex(re[v], im[v])
+    return out
+
+
+@numba.njit(inline="always")
+def _sin_cos(t):  # pragma: no cover - jitted
+    """(sin t, cos t) in single precision, branch-free (see the comment above the kernel)."""
+    t = t - _TWO_PI * np.floor(t * _INV_TWO_PI + _F(0.5))
+    u = _F(0.25) * t
+    u2 = u * u
+    s = u * (_F(1.0) + u2 * (_F(-1.0 / 6) + u2 * (_F(1.0 / 120) + u2 * _F(-1.0 / 5040))))
+    c = _F(1.0) + u2 * (_F(-0.5) + u2 * (_F(1.0 / 24) + u2 * (_F(-1.0 / 720) + u2 * _F(1.0 / 40320))))
+    s, c = _F(2.0) * s * c, c * c - s * s
+    return _F(2.0) * s * c, c * c - s * s
+
+
+@numba.njit(parallel=True, cache=True, fastmath=True)
+def _holograms_floor_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets,
+                           gamma, floor_z, multiple, half_q):  # pragma: no cover - jitted
+    """:func:`_holograms_numba` with the floor image of :class:`FloorImage` in each term."""
+    n_groups = offsets.shape[0] - 1
+    n_vox = vx.shape[0]
+    out = np.empty((n_groups, n_vox), dtype=np.complex128)
+    n_blocks = (n_vox + _VOXEL_BLOCK - 1) // _VOXEL_BLOCK
+    inv_2m = _F(0.5) / _F(multiple)
+    two_floor = _F(2.0) * floor_z
+    for blk in numba.prange(n_blocks):
+        v0 = blk * _VOXEL_BLOCK
+        v1 = min(n_vox, v0 + _VOXEL_BLOCK)
+        bx, by, bz = vx[v0:v1], vy[v0:v1], vz[v0:v1]
+        re = np.empty(v1 - v0, dtype=np.float32)
+        im = np.empty(v1 - v0, dtype=np.float32)
+        for g in range(n_groups):
+            re[:] = 0.0
+            im[:] = 0.0
+            for i in range(offsets[g], offsets[g + 1]):
+                ax, ay, az = px[i], py[i], pz[i]
+                k, phi, w = wavenumber[i], phase[i], weight[i]
+                k1 = k * inv_2m
+                for v in range(v1 - v0):
+                    dx = ax - bx[v]
+                    dy = ay - by[v]
+                    dz = az - bz[v]
+                    dzi = az + bz[v] - two_floor
+                    h2 = dx * dx + dy * dy
+                    r0 = math.sqrt(h2 + dz * dz)
+                    rp = math.sqrt(h2 + dzi * dzi)
+                    s, c = _sin_cos(k * r0 - phi)
+                    sb, cb = _sin_cos(k1 * (rp - r0))
+                    cos_ratio = (dzi * r0) / (max(dz, _F(1e-3)) * rp)
+                    amp = gamma * r0 / rp * math.exp(half_q * math.log(cos_ratio))
+                    # conj(h) / |h| with h = 1 + amp·e^{-jβ}: (1 + amp cos β, amp sin β) / |h|
+                    hr = _F(1.0) + amp * cb
+                    hi = amp * sb
+                    norm = _F(1.0) / (hr * hr + hi * hi)
+                    # (conj(h)/|h|)^2 = conj(h)^2 / |h|^2
+                    ur = (hr * hr - hi * hi) * norm
+                    ui = _F(2.0) * hr * hi * norm
+                    if multiple == 2:
+                        ur, ui = ur * ur - ui * ui, _F(2.0) * ur * ui
+                    re[v] += w * (c * ur - s * ui)
+                    im[v] += w * (c * ui + s * ur)
             for v in range(v1 - v0):
                 out[g, v0 + v] = complex(re[v], im[v])
     return out

@@ -37,7 +37,14 @@ from rlsar.sar.confidence import (
     voxel_box,
 )
 from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey, RowRange
-from rlsar.sar.hologram import KERNELS, VoxelGrid, add_likelihood, bin_reads, grow_cluster
+from rlsar.sar.hologram import (
+    KERNELS,
+    VoxelGrid,
+    add_likelihood,
+    bin_reads,
+    floor_kernel,
+    grow_cluster,
+)
 from rlsar.sar.preprocess import prepare
 
 JSON_DIGITS = 6  # decimals of positions [m], intervals [m] and DoP in JSON results (µm)
@@ -102,8 +109,8 @@ class _Cluster:
     weight: float = 0.0  # w of eq. 3.9 (its maximum), while counted
     scale: float = 0.0  # w / n at the last count: the cluster adds scale·|S| to P_m
     counted: bool = False  # it has reached the minimum read count and is in P_m
-    fine: np.ndarray | None = None  # S of eq. 3.8 on the refinement grid, over parts[:fine_parts]
-    fine_parts: int = 0
+    # S of eq. 3.8 on the refinement grid around each candidate peak, and over how many parts
+    fine: dict[tuple[float, ...], tuple[np.ndarray, int]] = field(default_factory=dict)
 
     def close(self) -> None:
         """No read can extend it any more: keep only what the refinement needs.
@@ -123,7 +130,6 @@ class _TagState:
     antenna_parts: list[np.ndarray] = field(default_factory=list)
     open: dict[GroupKey, _Cluster] = field(default_factory=dict)
     refine_clusters: list[_Cluster] = field(default_factory=list)
-    fine_centre: tuple[float, ...] | None = None  # where the clusters' ``fine`` sums lie
     estimate: TagEstimate | None = None
     frozen: bool = False
 
@@ -138,7 +144,7 @@ class _TagState:
             if new is None:  # the sum grows in place; the rest is replaced, never changed
                 total = None if c.total is None or detached else c.total.copy()
                 new = dataclasses.replace(c, total=total, pending=[] if detached else list(c.pending),
-                                          parts=list(c.parts))
+                                          parts=list(c.parts), fine=dict(c.fine))
                 clusters[id(c)] = new
             return new
 
@@ -165,7 +171,7 @@ class Localizer:
         self.settings = settings
         self.grid = VoxelGrid.from_settings(settings.region, settings.grid)
         self.points = self.grid.points()
-        self._kernel = KERNELS[settings.sar.kernel]
+        self._kernel = floor_kernel(KERNELS[settings.sar.kernel], settings)
         self._bin_m = settings.sar.bin_wavelengths * SPEED_OF_LIGHT / settings.radio.frequency_hz
         self._fixed_targets = targets is not None
         self._tags: dict[str, _TagState] = {}
@@ -308,7 +314,7 @@ class Localizer:
             for c in clusters.values():
                 total += 0 if c.total is None else c.total.nbytes
                 total += sum(p.nbytes for p in c.pending)
-                total += 0 if c.fine is None else c.fine.nbytes
+                total += sum(f.nbytes for f, _ in c.fine.values())
                 total += sum(b - a for _, a, b in c.parts) * 40  # position, phase, wavenumber
         return total
 
@@ -330,13 +336,18 @@ class Localizer:
         else:
             peak = int(np.argmax(state.hologram))  # eq. 3.10
             position = self.grid.point(peak)
-            if self.settings.sar.refine:
-                position = self._refine(state, position)
             sar = self.settings.sar
+            lobes = None
+            if sar.refine:
+                position, lobes = self._refine(state, self._candidates(state.hologram, peak))
             interval = confidence_interval(state.hologram, self.grid, sar.interval_ratio)
             g = self.settings.grid
-            region = region_sizes(voxel_box(state.hologram, self.grid, sar.region_ratio,
-                                            position, (g.dx, g.dy, g.dz)), sar)
+            if sar.region_box == "lobes" and lobes is not None:
+                half_box = lobes
+            else:
+                half_box = voxel_box(state.hologram, self.grid, sar.region_ratio, position,
+                                     (g.dx, g.dy, g.dz))
+            region = region_sizes(half_box, sar)
             dop = dilution_of_precision(antenna, position)
             criteria = self.settings.convergence
             box = region if criteria.box == "region" else interval
@@ -348,12 +359,71 @@ class Localizer:
         state.estimate = est
         return est
 
-    def _refine(self, state: _TagState, centre: np.ndarray) -> np.ndarray:
-        """Sub-voxel peak: the weighted sum of eq. 3.9 on a finer grid around the argmax.
+    def _candidates(self, hologram: np.ndarray, peak: int) -> list[np.ndarray]:
+        """Voxel centres to refine: the argmax, then the next highest local maxima of P_m.
 
-        Each cluster keeps its complex sum on the fine grid; while the argmax
-        stays on the same voxel only the reads added since are summed.
+        ``[sar] refine_candidates`` of them. A long coherent sum (a channel's
+        reads over the session) has a main lobe a few centimetres wide, which the
+        coarse grid samples wherever its voxel centres happen to fall: a wrong
+        lobe's voxel can then outscore the true one's, and only the finer grid tells them apart.
         """
+        count = self.settings.sar.refine_candidates
+        if count <= 1:
+            return [self.grid.point(peak)]
+        maxima = _local_maxima(hologram.reshape(self.grid.shape))
+        order = maxima[np.argsort(hologram[maxima])[::-1]]
+        chosen = [peak] + [int(v) for v in order if v != peak][:count - 1]
+        return [self.grid.point(v) for v in chosen]
+
+    def _refine(self, state: _TagState,
+                centres: list[np.ndarray]) -> tuple[np.ndarray, tuple[float, float, float] | None]:
+        """Sub-voxel peak: the weighted sum of eq. 3.9 on a finer grid around each candidate.
+
+        The grid spans ±1 voxel around each candidate; the highest point of
+        all of them wins. Each cluster keeps its complex sum on each candidate's
+        fine grid; while a candidate stays, only the reads added since are
+        summed, and sums around voxels that are no longer candidates are dropped.
+
+        Returns the peak and the *lobe box*: the half-sizes [m] of the box centred
+        on the peak that holds every fine point, of any candidate, within
+        ``[sar] region_db`` of the peak, each with its half fine step
+        (``None`` while no cluster is counted).
+        """
+        counted = [c for c in state.refine_clusters if c.counted]
+        if not counted:
+            return centres[0], None
+        grids = []
+        keys = [tuple(float(v) for v in c) for c in centres]
+        for c in state.refine_clusters:
+            for key in [k for k in c.fine if k not in keys]:
+                del c.fine[key]
+        best, best_value = centres[0], -1.0
+        for centre, key in zip(centres, keys, strict=True):
+            fine = self._fine_points(centre)
+            behind = [c for c in counted if c.fine.get(key, (None, 0))[1] < len(c.parts)]
+            if behind:
+                new = CoherentGroups.from_row_ranges(
+                    [c.parts[c.fine.get(key, (None, 0))[1]:] for c in behind])
+                sums = self._kernel(fine, bin_reads(new, self._bin_m))
+                for c, add in zip(behind, sums, strict=True):
+                    old = c.fine.get(key)
+                    c.fine[key] = (add if old is None else old[0] + add, len(c.parts))
+            total = np.zeros(fine.shape[0])
+            for c in counted:  # eq. 3.9 on the fine grid, each cluster at its own weight
+                add_likelihood(total, c.fine[key][0], c.weight / c.n)
+            top = int(np.argmax(total))
+            grids.append((fine, total))
+            if total[top] > best_value:
+                best, best_value = fine[top], float(total[top])
+        inside = np.concatenate([fine[total >= self.settings.sar.region_ratio * best_value]
+                                 for fine, total in grids])
+        g, f = self.settings.grid, self.settings.sar.refine_factor
+        half_step = np.array([g.dx, g.dy, g.dz]) / (2 * f)
+        half = np.abs(inside - best).max(axis=0) + half_step
+        return best, (float(half[0]), float(half[1]), float(half[2]))
+
+    def _fine_points(self, centre: np.ndarray) -> np.ndarray:
+        """The refinement grid: ``refine_factor`` points per voxel, ±1 voxel around ``centre``."""
         f = self.settings.sar.refine_factor
         g = self.settings.grid
         r = self.settings.region
@@ -362,24 +432,17 @@ class Localizer:
             axis = c + d * np.arange(-f, f + 1) / f
             axes.append(axis[(axis >= lo - 1e-9) & (axis <= hi + 1e-9)])
         gx, gy, gz = np.meshgrid(*axes, indexing="ij")
-        fine = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
-        counted = [c for c in state.refine_clusters if c.counted]
-        if not counted:
-            return centre
-        key = tuple(float(v) for v in centre)
-        if state.fine_centre != key:
-            state.fine_centre = key
-            for c in state.refine_clusters:
-                c.fine, c.fine_parts = None, 0
-        behind = [c for c in counted if c.fine_parts < len(c.parts)]
-        if behind:
-            new = CoherentGroups.from_row_ranges([c.parts[c.fine_parts:] for c in behind])
-            sums = self._kernel(fine, bin_reads(new, self._bin_m))
-            for c, s in zip(behind, sums, strict=True):
-                c.fine = s if c.fine is None else c.fine + s
-                c.fine_parts = len(c.parts)
-        total = np.zeros(fine.shape[0])
-        for c in counted:  # eq. 3.9 on the fine grid, each cluster at its own weight
-            add_likelihood(total, c.fine, c.weight / c.n)
-        return fine[int(np.argmax(total))]
+        return np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
 
+
+def _local_maxima(cube: np.ndarray) -> np.ndarray:
+    """Flat indices of the voxels no neighbour (26-connected) exceeds."""
+    padded = np.pad(cube, 1, mode="constant", constant_values=-np.inf)
+    nx, ny, nz = cube.shape
+    top = np.full(cube.shape, -np.inf)
+    for dx in range(3):
+        for dy in range(3):
+            for dz in range(3):
+                if (dx, dy, dz) != (1, 1, 1):
+                    np.maximum(top, padded[dx:dx + nx, dy:dy + ny, dz:dz + nz], out=top)
+    return np.flatnonzero((cube >= top).ravel())
