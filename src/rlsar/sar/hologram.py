@@ -93,10 +93,14 @@ class FloorImage:
     the term of eq. 3.8 is multiplied by (h̄/|h|)^(2m), where m = 2 when the
     compared phase is doubled (π-ambiguous reader in channel mode), else 1.
 
+    Γ is scaled by the reader antenna's amplitude pattern, (cos θ'/cos θ0)^(q/2)
+    for a cos^q power pattern pointing down (q = 0: an isotropic antenna).
+
     Attributes:
         reflection: Γ, the floor's amplitude reflection coefficient, in [0, 0.7].
         z: the floor's height [m].
         phase_multiple: m above (1, or 2 for doubled phases).
+        pattern_exponent: q of the antenna's power pattern.
     """
 
     reflection: float
@@ -135,9 +139,11 @@ def holograms_reference(points: np.ndarray, groups: CoherentGroups,
                 r_img = np.sqrt(np.einsum("rvk,rvk->rv", d_img, d_img))
                 k1 = k / (2 * floor.phase_multiple)
                 az = groups.positions[lo:hi, None, 2]
-                ratio = ((az - image[None, :, 2]) / r_img) / np.maximum((az - points[None, :, 2]) / dist, 1e-6)
-                gain = ratio ** (floor.pattern_exponent / 2)
-                h = 1.0 + floor.reflection * gain * dist / r_img * np.exp(-1j * k1 * (r_img - dist))
+                # the antenna's cos^q power pattern: amplitude (cos θ_image / cos θ_direct)^(q/2)
+                cos_ratio = ((az - image[None, :, 2]) / r_img
+                             / np.maximum((az - points[None, :, 2]) / dist, 1e-6))
+                amplitude = floor.reflection * cos_ratio ** (floor.pattern_exponent / 2) * dist / r_img
+                h = 1.0 + amplitude * np.exp(-1j * k1 * (r_img - dist))
                 term *= (np.conj(h) / np.abs(h)) ** (2 * floor.phase_multiple)
             acc += term.sum(axis=0)
         out[g] = acc
