@@ -1,16 +1,23 @@
-"""Fit ``[sar] region_sigma`` on held-out simulated scenes (docs/pipeline.md, "Region").
+"""Fit ``[sar] region_sigma`` on held-out simulated sessions (docs/pipeline.md, "Region").
 
-    python benchmarks/calibrate_region.py CONFIG [episodes] [level]
+    python benchmarks/calibrate_region.py CONFIG [EPISODES] [LEVEL] [PLANNERS] [TAGS] [BINS]
 
-CONFIG is a configuration (``calibrated``, ``realistic`` or a file). Each
-episode is a random 15-tag scene from a stream of its own (no evaluation or
-training scene), flown by the random planner for 20 steps with eq. 3.13 made
-unreachable, so that every step of every session is seen. For every located
-tag at every step, the score is the largest |error| over the interval's
-voxel-box half-size along the three axes; ``region_sigma`` is the score's
-``level`` quantile over z(level), the normal quantile of the model in
-:func:`rlsar.sar.confidence.region_scale`. Prints the fit, the coverage at
-each step and the nominal-against-measured curve.
+CONFIG is a configuration (``calibrated``, ``realistic`` or a file). For
+every planner of PLANNERS (default ``random,spiral,greedy,ppo``) and every
+tag count of TAGS (default ``5,15,30,50``), EPISODES sessions (default 5) fly
+random scenes from a stream of their own (no evaluation or training scene)
+with the configuration's own criteria, as a user's session would: the
+estimates a planner stops on are the ones calibrated. For every located tag
+after every scan, the score is the largest |error| over the unscaled box's
+half-size (the voxel or lobe box of ``[sar] region_box``) along x, y, z;
+``region_sigma`` is the score's LEVEL quantile (default 0.95) over z(LEVEL), the
+normal quantile of :func:`rlsar.sar.confidence.region_scale`. With BINS > 1
+the tag-steps are split into BINS bins of equal count by the coherence of the
+tag's refined peak, and each bin gets its own σ (Mondrian split-conformal;
+``[sar] region_coherence`` and ``region_sigmas``), made to fall as coherence
+grows. The sessions depend on the σ they run with (a converged tag stops), so
+run it again with the fitted values until they hold still; it prints the
+coverage per planner and per step.
 """
 
 from __future__ import annotations
@@ -22,39 +29,34 @@ from statistics import NormalDist
 import numpy as np
 
 from rlsar.config import load_settings
-from rlsar.planning.registry import make_planner
+from rlsar.experiments.episode import run_episode
 from rlsar.sar.confidence import region_scale
-from rlsar.session import Session, StepEvent
-from rlsar.sim.scanner import SimScanner
-from rlsar.sim.scene import random_scene, settings_for_scene
+from rlsar.session import StepEvent
+from rlsar.sim.scene import random_scene
 
 CALIBRATION_STREAM = 0xCA11B  # scenes apart from evaluation (0x5CE4E) and training draws
-STEPS = 20
 
 
-def _episode(args: tuple[str, int]) -> np.ndarray:
-    """(step, score, los) of every located tag after every scan of one session."""
-    config, index = args
-    scene = random_scene(15, rng=np.random.default_rng([CALIBRATION_STREAM, index]))
-    settings = settings_for_scene(load_settings(config), scene).replace("convergence", dop=1e-12)
-    scale = region_scale(settings.sar)
-    truth = {t.epc: (np.array([t.x, t.y, t.z]), t.los) for t in scene.tags}
-    rows: list[tuple[float, float, float]] = []
+def _episode(args: tuple[str, str, int, int]) -> np.ndarray:
+    """(step, score, converged, coherence) of every located tag after every scan of one session."""
+    config, planner, n_tags, index = args
+    scene = random_scene(n_tags, rng=np.random.default_rng([CALIBRATION_STREAM, n_tags, index]))
+    settings = load_settings(config)
+    truth = {t.epc: np.array([t.x, t.y, t.z]) for t in scene.tags}
+    rows: list[tuple[float, float, float, float]] = []
 
     def on_event(event: StepEvent) -> None:
         for e in event.estimates:
             if e.position is None:
                 continue
-            where, los = truth[e.epc]
-            half_box = np.asarray(e.region) / (2.0 * scale)  # the unscaled voxel box
-            score = float(np.max(np.abs(np.subtract(e.position, where)) / half_box))
-            rows.append((event.step, score, float(los)))
+            scale = region_scale(settings.sar, e.coherence)
+            half_box = np.asarray(e.region) / (2.0 * scale)  # the unscaled box
+            score = float(np.max(np.abs(np.subtract(e.position, truth[e.epc])) / half_box))
+            rows.append((event.step, score, float(e.converged), e.coherence))
 
-    scanner = SimScanner(scene, settings, rng=np.random.default_rng([CALIBRATION_STREAM, index, 1]))
-    session = Session(scanner, settings, targets=scene.epcs, max_steps=STEPS, listeners=[on_event],
-                      keep_events=False)
-    session.run(make_planner("random"), rng=np.random.default_rng([CALIBRATION_STREAM, index, 2]))
-    return np.array(rows)
+    run_episode(scene, settings, planner, CALIBRATION_STREAM + 1000 * n_tags + index,
+                listeners=[on_event], keep_events=False)
+    return np.array(rows).reshape(-1, 4)
 
 
 def _z(level: float) -> float:
@@ -63,22 +65,44 @@ def _z(level: float) -> float:
 
 def main() -> None:
     config = sys.argv[1] if len(sys.argv) > 1 else "calibrated"
-    episodes = int(sys.argv[2]) if len(sys.argv) > 2 else 20
+    episodes = int(sys.argv[2]) if len(sys.argv) > 2 else 5
     level = float(sys.argv[3]) if len(sys.argv) > 3 else 0.95
+    planners = (sys.argv[4] if len(sys.argv) > 4 else "random,spiral,greedy,ppo").split(",")
+    tags = [int(n) for n in (sys.argv[5] if len(sys.argv) > 5 else "5,15,30,50").split(",")]
+    jobs = [(config, p, n, i) for p in planners for n in tags for i in range(episodes)]
     with ProcessPoolExecutor(2) as pool:
-        data = np.concatenate(list(pool.map(_episode, [(config, i) for i in range(episodes)])))
-    step, score, los = data[:, 0], data[:, 1], data[:, 2].astype(bool)
-    threshold = float(np.quantile(score, level))
-    sigma = threshold / _z(level)
-    print(f"{config}: {episodes} episodes, {len(score)} located tag-steps")
-    print(f"region_sigma = {sigma:.3f}   (level {level}: score quantile {threshold:.3f})")
-    per_step = [float(np.mean(score[step == k] <= threshold)) for k in range(STEPS + 1)]
+        runs = list(pool.map(_episode, jobs))
+    data = np.concatenate(runs)
+    step, score, coherence = data[:, 0], data[:, 1], data[:, 3]
+    bins = int(sys.argv[6]) if len(sys.argv) > 6 else 1
+    edges = np.quantile(coherence, np.arange(1, bins) / bins) if bins > 1 else np.zeros(0)
+    which = np.searchsorted(edges, coherence, side="right")
+    sigmas = np.array([np.quantile(score[which == b], level) / _z(level) for b in range(bins)])
+    sigmas = np.maximum.accumulate(sigmas[::-1])[::-1]  # never tighter for a less coherent peak
+    allowed = sigmas[which] * _z(level)  # each tag-step's score bound
+    configured = load_settings(config).sar
+    print(f"{config}: {len(jobs)} sessions ({', '.join(planners)}; {tags} tags), "
+          f"{len(score)} located tag-steps")
+    if bins > 1:
+        print(f"region_coherence = [{', '.join(f'{e:.3f}' for e in edges)}]")
+        print(f"region_sigmas = [{', '.join(f'{v:.3f}' for v in sigmas)}]   (level {level}; "
+              f"configured {list(configured.region_sigmas) or configured.region_sigma})")
+    else:
+        print(f"region_sigma = {sigmas[0]:.3f}   (level {level}: score quantile "
+              f"{sigmas[0] * _z(level):.3f}; configured {configured.region_sigma})")
+    threshold = allowed
+    for p in planners:
+        mine = np.concatenate([job[1] == p for job, r in zip(jobs, runs, strict=True)
+                               for _ in range(len(r))])
+        held = score <= threshold
+        done = mine & (data[:, 2] > 0)
+        print(f"  {p:8s} holds the tag: every step {np.mean(held[mine]):.3f}, "
+              f"while converged {np.mean(held[done]) if done.any() else float('nan'):.3f}")
+    per_step = [float(np.mean((score <= threshold)[step == k])) for k in np.unique(step)]
     print("coverage per step:", " ".join(f"{c:.2f}" for c in per_step))
-    print(f"lowest {min(per_step):.3f} at step {int(np.argmin(per_step))}; line of sight "
-          f"{np.mean(score[los] <= threshold):.3f}, hidden {np.mean(score[~los] <= threshold):.3f}")
     print("nominal -> measured:", ", ".join(
-        f"{p:.2f} -> {np.mean(score <= sigma * _z(p)):.3f}" for p in (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)))
-    print(f"the voxel box itself (scale 1) holds {np.mean(score <= 1.0):.3f}")
+        f"{p:.2f} -> {np.mean(score <= sigmas[which] * _z(p)):.3f}"
+        for p in (0.5, 0.7, 0.8, 0.9, 0.95, 0.99)))
 
 
 if __name__ == "__main__":

@@ -148,7 +148,7 @@ class ReaderConfig:
 class SarConfig:
     """Preprocessing and hologram options (thesis §3.2.2–§3.2.4)."""
 
-    combine: str = "clusters"  # "clusters" (thesis) or "channels" (hopping readers)
+    combine: str = "clusters"  # "clusters" (thesis), "channels" or "coherent" (hopping readers)
     max_gap_wavelengths: float = 0.125  # gap that starts a new cluster, in λ (λ/8, §2.2.3)
     min_cluster_reads: int = 5  # clusters with fewer reads are dropped (§3.2.2)
     interval_db: float = -0.75  # confidence interval threshold below the peak [dB] (§3.2.4)
@@ -162,13 +162,15 @@ class SarConfig:
     region_box: str = "voxels"  # the box the region scales: "voxels" of P_m, or "lobes" of the refinement
     region_level: float = 0.9  # coverage the reported region aims at (docs/pipeline.md, "Region")
     region_sigma: float = 0.473  # spread of the error over the interval's voxel box; 0.473: the box itself
+    region_coherence: tuple[float, ...] = ()  # ascending coherence bin edges; () : one σ for all
+    region_sigmas: tuple[float, ...] = ()  # σ per coherence bin, one more than the edges
     max_memory_mb: float = 4096.0  # [MiB] a configuration estimated to need more is refused
     floor_reflection: float = 0.0  # Γ of the floor image in the steering phase (docs/pipeline.md); 0: off
     floor_pattern_exponent: float = 0.0  # q of the reader antenna's cos^q power pattern in the floor image
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
-        _choice("sar.combine", self.combine, ("clusters", "channels"))
+        _choice("sar.combine", self.combine, ("clusters", "channels", "coherent"))
         _positive("sar.max_gap_wavelengths", self.max_gap_wavelengths)
         if self.min_cluster_reads < 1:
             raise ConfigError(f"sar.min_cluster_reads: must be at least 1, got {self.min_cluster_reads}")
@@ -181,6 +183,9 @@ class SarConfig:
             raise ConfigError(f"sar.refine_candidates: must be in [1, 64], got {self.refine_candidates}")
         _choice("sar.kernel", self.kernel, ("fast", "reference"))
         _choice("sar.region_box", self.region_box, ("voxels", "lobes"))
+        if self.combine == "coherent" and not self.refine:
+            raise ConfigError("sar.combine: \"coherent\" needs sar.refine = true (the coherent sum "
+                              "is the refinement's)")
         if self.region_box == "lobes" and not self.refine:
             raise ConfigError("sar.region_box: \"lobes\" needs sar.refine = true (the lobes are "
                               "the refinement's)")
@@ -191,6 +196,18 @@ class SarConfig:
         if not 0 < self.region_level < 1:
             raise ConfigError(f"sar.region_level: must be in (0, 1), got {self.region_level}")
         _positive("sar.region_sigma", self.region_sigma)
+        edges, sigmas = tuple(self.region_coherence), tuple(self.region_sigmas)
+        if edges or sigmas:
+            if len(sigmas) != len(edges) + 1:
+                raise ConfigError(f"sar.region_sigmas: needs one value more than sar.region_coherence "
+                                  f"({len(edges)} edges), got {len(sigmas)}")
+            if list(edges) != sorted(edges) or not all(0 <= e <= 1 for e in edges):
+                raise ConfigError("sar.region_coherence: bin edges must ascend within [0, 1]")
+            for v in sigmas:
+                _positive("sar.region_sigmas", v)
+            if not self.refine:
+                raise ConfigError("sar.region_coherence: needs sar.refine = true (the coherence is "
+                                  "the refined peak's)")
         _positive("sar.max_memory_mb", self.max_memory_mb)
         if not 0 <= self.floor_reflection <= 0.7:
             raise ConfigError(f"sar.floor_reflection: must be in [0, 0.7], got {self.floor_reflection}")

@@ -10,6 +10,7 @@ holds the tag with the configured coverage (docs/pipeline.md, "Region").
 
 from __future__ import annotations
 
+import bisect
 import math
 from statistics import NormalDist
 
@@ -84,22 +85,39 @@ def voxel_box(
     return (float(half[0]), float(half[1]), float(half[2]))
 
 
-def region_scale(sar: SarConfig) -> float:
-    """Factor from the voxel box's half-sizes to the region's at ``sar.region_level``.
+def region_sigma(sar: SarConfig, coherence: float = math.nan) -> float:
+    """The spread σ of a tag's error over its box: one per configuration, or per coherence bin.
 
-    The model: the error along each axis, over that axis' voxel-box
-    half-size, is normal with spread ``region_sigma`` (fitted on held-out
-    simulated scenes, docs/pipeline.md), the three axes independent. The box
-    holds the tag with probability ``region_level`` when each axis holds it
-    with probability level^(1/3).
+    With ``[sar] region_coherence`` (ascending bin edges) and ``region_sigmas``
+    (one more value than edges), a tag whose refined peak has coherence c
+    (``TagEstimate.coherence``) takes the σ of its bin: split-conformal
+    calibration in bins of a score of the tag's own hologram (Mondrian), so
+    that a clean peak gets a tight region and a multipath-hit one a wide one.
+    A tag without a coherence takes the widest.
+    """
+    if not sar.region_coherence:
+        return sar.region_sigma
+    if math.isnan(coherence):
+        return max(sar.region_sigmas)
+    return sar.region_sigmas[bisect.bisect_right(sar.region_coherence, coherence)]
+
+
+def region_scale(sar: SarConfig, coherence: float = math.nan) -> float:
+    """Factor from the box's half-sizes to the region's at ``sar.region_level``.
+
+    The model: the error along each axis, over that axis' box half-size, is
+    normal with spread σ (:func:`region_sigma`, fitted on held-out simulated
+    sessions, docs/pipeline.md), the three axes independent. The box holds the
+    tag with probability ``region_level`` when each axis holds it with
+    probability level^(1/3).
     """
     per_axis = sar.region_level ** (1.0 / 3.0)
-    return sar.region_sigma * NormalDist().inv_cdf((1.0 + per_axis) / 2.0)
+    return region_sigma(sar, coherence) * NormalDist().inv_cdf((1.0 + per_axis) / 2.0)
 
 
-def region_sizes(half_box: Box, sar: SarConfig) -> Box:
-    """The region's full sizes (c_x, c_y, c_z) [m]: the voxel box scaled to the coverage."""
-    k = 2.0 * region_scale(sar)
+def region_sizes(half_box: Box, sar: SarConfig, coherence: float = math.nan) -> Box:
+    """The region's full sizes (c_x, c_y, c_z) [m]: the box scaled to the coverage."""
+    k = 2.0 * region_scale(sar, coherence)
     return (k * half_box[0], k * half_box[1], k * half_box[2])
 
 

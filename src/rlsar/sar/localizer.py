@@ -20,7 +20,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,12 +40,13 @@ from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey, RowRange
 from rlsar.sar.hologram import (
     KERNELS,
     VoxelGrid,
-    add_likelihood,
     bin_reads,
     floor_kernel,
     grow_cluster,
 )
+from rlsar.sar.offsets import ChannelKey, OffsetTable, fit_offsets
 from rlsar.sar.preprocess import prepare
+from rlsar.sar.refine import Refined, Refiner
 
 JSON_DIGITS = 6  # decimals of positions [m], intervals [m] and DoP in JSON results (µm)
 
@@ -74,6 +75,8 @@ class TagEstimate:
     reads: int
     used_reads: int
     region: tuple[float, float, float] = (math.inf, math.inf, math.inf)
+    combine: str = "clusters"  # how its reads were summed: "clusters", "channels" or "coherent"
+    coherence: float = math.nan  # the refined peak over the most it could be (Refined.coherence)
 
     def box(self, which: str) -> tuple[float, float, float]:
         """The sizes eq. 3.13 bounds: ``"interval"`` (the thesis) or ``"region"``."""
@@ -95,6 +98,7 @@ class TagEstimate:
                                                                         self.region, strict=True)},
             "converged": self.converged,
             "reads": self.reads,
+            "combine": self.combine,
         }
 
 
@@ -111,6 +115,7 @@ class _Cluster:
     counted: bool = False  # it has reached the minimum read count and is in P_m
     # S of eq. 3.8 on the refinement grid around each candidate peak, and over how many parts
     fine: dict[tuple[float, ...], tuple[np.ndarray, int]] = field(default_factory=dict)
+    key: GroupKey | None = None  # (EPC, antenna, channel) of its reads
 
     def close(self) -> None:
         """No read can extend it any more: keep only what the refinement needs.
@@ -130,8 +135,15 @@ class _TagState:
     antenna_parts: list[np.ndarray] = field(default_factory=list)
     open: dict[GroupKey, _Cluster] = field(default_factory=dict)
     refine_clusters: list[_Cluster] = field(default_factory=list)
-    estimate: TagEstimate | None = None
+    estimate: TagEstimate | None = None  # on this tag's reads alone (clusters or channels)
+    candidates: list[np.ndarray] = field(default_factory=list)  # the voxels refined last
+    phasors: dict[ChannelKey, complex] = field(default_factory=dict)  # Z_mc at the estimate
+    coherent: tuple[int, TagEstimate] | None = None  # (offset table version, estimate)
     frozen: bool = False
+
+    def result(self) -> TagEstimate | None:
+        """The estimate the localizer reports: the coherent one where there is one."""
+        return self.coherent[1] if self.coherent is not None else self.estimate
 
     def fork(self, detached: bool = False) -> _TagState:
         """A copy that later updates of either leave the other untouched (see :meth:`Localizer.fork`)."""
@@ -173,10 +185,15 @@ class Localizer:
         self.points = self.grid.points()
         self._kernel = floor_kernel(KERNELS[settings.sar.kernel], settings)
         self._bin_m = settings.sar.bin_wavelengths * SPEED_OF_LIGHT / settings.radio.frequency_hz
+        self._refiner = Refiner(settings, self.grid, self._kernel, self._bin_m)
         self._fixed_targets = targets is not None
         self._tags: dict[str, _TagState] = {}
         self._tails: dict[GroupKey, ClusterTail] = {}
         self.unplaced_reads = 0
+        self._plain_mode = "channels" if settings.sar.combine == "coherent" else settings.sar.combine
+        self.offsets = OffsetTable({}, 0.0, 0)  # the channel offsets of combine = "coherent"
+        self._phasors_changed = False  # a tag's channel sums changed since the last fit
+        self._table_version = 0
         for epc in targets or ():
             self._state(epc)
 
@@ -200,6 +217,7 @@ class Localizer:
             state = self._state(epc)
             state.reads += count
             state.estimate = None
+            state.coherent = None
         for epc, groups in prepared.groups.items():
             self._add_groups(self._state(epc), groups)
         self._tails.update(prepared.tails)
@@ -231,7 +249,7 @@ class Localizer:
                 previous = state.open.get(key)
                 if previous is not None:  # this key's open cluster ends where the new one starts
                     ended.append(previous)
-                cluster = _Cluster(sums[g].copy(), b - a, [groups.positions[a:b]])
+                cluster = _Cluster(sums[g].copy(), b - a, [groups.positions[a:b]], key=key)
                 state.open[key] = cluster
                 if refine:
                     state.refine_clusters.append(cluster)
@@ -302,8 +320,36 @@ class Localizer:
         state.refine_clusters.clear()
 
     def estimates(self) -> list[TagEstimate]:
-        """Every target's current estimate, in target order."""
-        return [self._estimate(epc, state) for epc, state in self._tags.items()]
+        """Every target's current estimate, in target order.
+
+        With ``[sar] combine = "coherent"`` each tag's channels are first
+        localized apart (as ``channels``), the channel offsets are fitted from
+        every tag's sums (:func:`rlsar.sar.offsets.fit_offsets`), and where the
+        table is usable each tag is localized again with all its reads in one
+        coherent sum (``TagEstimate.combine`` says which).
+        """
+        plain = [self._estimate(epc, state) for epc, state in self._tags.items()]
+        if self.settings.sar.combine != "coherent":
+            return plain
+        if self._phasors_changed:
+            self._phasors_changed = False
+            self.offsets = fit_offsets({epc: s.phasors for epc, s in self._tags.items()
+                                        if s.phasors})
+            self._table_version += 1
+        out = []
+        for (epc, state), est in zip(self._tags.items(), plain, strict=True):
+            if state.frozen or not self.offsets.usable or est.position is None:
+                out.append(state.result() if state.frozen else est)
+                continue
+            if state.coherent is None or state.coherent[0] != self._table_version:
+                refined = self._refine(state, state.candidates, self.offsets.rotation)
+                if refined.lobes is None:  # no channel of this tag has an offset
+                    state.coherent = (self._table_version, est)
+                else:
+                    state.coherent = (self._table_version,
+                                      self._finish(epc, state, refined, "coherent"))
+            out.append(state.coherent[1])
+        return out
 
     def nbytes(self) -> int:
         """Bytes held in arrays: holograms, open clusters' sums, kept reads, antenna positions."""
@@ -329,120 +375,51 @@ class Localizer:
     def _estimate(self, epc: str, state: _TagState) -> TagEstimate:
         if state.estimate is not None:
             return state.estimate
-        antenna = state.antenna_xyz()
-        if antenna.shape[0] == 0:
+        if state.antenna_xyz().shape[0] == 0:
             inf3 = (np.inf, np.inf, np.inf)
-            est = TagEstimate(epc, None, inf3, np.inf, False, state.reads, 0, inf3)
+            est = TagEstimate(epc, None, inf3, np.inf, False, state.reads, 0, inf3, self._plain_mode)
         else:
             peak = int(np.argmax(state.hologram))  # eq. 3.10
-            position = self.grid.point(peak)
-            sar = self.settings.sar
-            lobes = None
-            if sar.refine:
-                position, lobes = self._refine(state, self._candidates(state.hologram, peak))
-            interval = confidence_interval(state.hologram, self.grid, sar.interval_ratio)
-            g = self.settings.grid
-            if sar.region_box == "lobes" and lobes is not None:
-                half_box = lobes
-            else:
-                half_box = voxel_box(state.hologram, self.grid, sar.region_ratio, position,
-                                     (g.dx, g.dy, g.dz))
-            region = region_sizes(half_box, sar)
-            dop = dilution_of_precision(antenna, position)
-            criteria = self.settings.convergence
-            box = region if criteria.box == "region" else interval
-            est = TagEstimate(
-                epc, (float(position[0]), float(position[1]), float(position[2])),
-                interval, dop, is_converged(box, dop, criteria), state.reads,
-                int(antenna.shape[0]), region,
-            )
+            refined = Refined(self.grid.point(peak), None)
+            if self.settings.sar.refine:
+                state.candidates = self._refiner.candidates(state.hologram, peak)
+                refined = self._refine(state, state.candidates)
+            est = self._finish(epc, state, refined, self._plain_mode)
         state.estimate = est
         return est
 
-    def _candidates(self, hologram: np.ndarray, peak: int) -> list[np.ndarray]:
-        """Voxel centres to refine: the argmax, then the next highest local maxima of P_m.
-
-        ``[sar] refine_candidates`` of them. A long coherent sum (a channel's
-        reads over the session) has a main lobe a few centimetres wide, which the
-        coarse grid samples wherever its voxel centres happen to fall: a wrong
-        lobe's voxel can then outscore the true one's, and only the finer grid tells them apart.
-        """
-        count = self.settings.sar.refine_candidates
-        if count <= 1:
-            return [self.grid.point(peak)]
-        maxima = _local_maxima(hologram.reshape(self.grid.shape))
-        order = maxima[np.argsort(hologram[maxima])[::-1]]
-        chosen = [peak] + [int(v) for v in order if v != peak][:count - 1]
-        return [self.grid.point(v) for v in chosen]
-
-    def _refine(self, state: _TagState,
-                centres: list[np.ndarray]) -> tuple[np.ndarray, tuple[float, float, float] | None]:
-        """Sub-voxel peak: the weighted sum of eq. 3.9 on a finer grid around each candidate.
-
-        The grid spans ±1 voxel around each candidate; the highest point of
-        all of them wins. Each cluster keeps its complex sum on each candidate's
-        fine grid; while a candidate stays, only the reads added since are
-        summed, and sums around voxels that are no longer candidates are dropped.
-
-        Returns the peak and the *lobe box*: the half-sizes [m] of the box centred
-        on the peak that holds every fine point, of any candidate, within
-        ``[sar] region_db`` of the peak, each with its half fine step
-        (``None`` while no cluster is counted).
-        """
-        counted = [c for c in state.refine_clusters if c.counted]
-        if not counted:
-            return centres[0], None
-        grids = []
-        keys = [tuple(float(v) for v in c) for c in centres]
-        for c in state.refine_clusters:
-            for key in [k for k in c.fine if k not in keys]:
-                del c.fine[key]
-        best, best_value = centres[0], -1.0
-        for centre, key in zip(centres, keys, strict=True):
-            fine = self._fine_points(centre)
-            behind = [c for c in counted if c.fine.get(key, (None, 0))[1] < len(c.parts)]
-            if behind:
-                new = CoherentGroups.from_row_ranges(
-                    [c.parts[c.fine.get(key, (None, 0))[1]:] for c in behind])
-                sums = self._kernel(fine, bin_reads(new, self._bin_m))
-                for c, add in zip(behind, sums, strict=True):
-                    old = c.fine.get(key)
-                    c.fine[key] = (add if old is None else old[0] + add, len(c.parts))
-            total = np.zeros(fine.shape[0])
-            for c in counted:  # eq. 3.9 on the fine grid, each cluster at its own weight
-                add_likelihood(total, c.fine[key][0], c.weight / c.n)
-            top = int(np.argmax(total))
-            grids.append((fine, total))
-            if total[top] > best_value:
-                best, best_value = fine[top], float(total[top])
-        inside = np.concatenate([fine[total >= self.settings.sar.region_ratio * best_value]
-                                 for fine, total in grids])
-        g, f = self.settings.grid, self.settings.sar.refine_factor
-        half_step = np.array([g.dx, g.dy, g.dz]) / (2 * f)
-        half = np.abs(inside - best).max(axis=0) + half_step
-        return best, (float(half[0]), float(half[1]), float(half[2]))
-
-    def _fine_points(self, centre: np.ndarray) -> np.ndarray:
-        """The refinement grid: ``refine_factor`` points per voxel, ±1 voxel around ``centre``."""
-        f = self.settings.sar.refine_factor
+    def _finish(self, epc: str, state: _TagState, refined: Refined, mode: str) -> TagEstimate:
+        """The estimate at the (refined) peak: interval, region, DoP and eq. 3.13 (thesis §3.2.4)."""
+        position, lobes = refined.position, refined.lobes
+        sar = self.settings.sar
+        antenna = state.antenna_xyz()
+        interval = confidence_interval(state.hologram, self.grid, sar.interval_ratio)
         g = self.settings.grid
-        r = self.settings.region
-        axes = []
-        for c, d, (lo, hi) in zip(centre, (g.dx, g.dy, g.dz), (r.x, r.y, r.z), strict=True):
-            axis = c + d * np.arange(-f, f + 1) / f
-            axes.append(axis[(axis >= lo - 1e-9) & (axis <= hi + 1e-9)])
-        gx, gy, gz = np.meshgrid(*axes, indexing="ij")
-        return np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
+        if sar.region_box == "lobes" and lobes is not None:
+            half_box = lobes
+        else:
+            half_box = voxel_box(state.hologram, self.grid, sar.region_ratio, position,
+                                 (g.dx, g.dy, g.dz))
+        region = region_sizes(half_box, sar, refined.coherence)
+        dop = dilution_of_precision(antenna, position)
+        criteria = self.settings.convergence
+        box = region if criteria.box == "region" else interval
+        return TagEstimate(
+            epc, (float(position[0]), float(position[1]), float(position[2])),
+            interval, dop, is_converged(box, dop, criteria), state.reads,
+            int(antenna.shape[0]), region, mode, refined.coherence,
+        )
 
+    def _refine(self, state: _TagState, centres: list[np.ndarray],
+                rotation: Mapping[ChannelKey, complex] | None = None) -> Refined:
+        """The refined peak and lobe box of a tag (:meth:`rlsar.sar.refine.Refiner.refine`).
 
-def _local_maxima(cube: np.ndarray) -> np.ndarray:
-    """Flat indices of the voxels no neighbour (26-connected) exceeds."""
-    padded = np.pad(cube, 1, mode="constant", constant_values=-np.inf)
-    nx, ny, nz = cube.shape
-    top = np.full(cube.shape, -np.inf)
-    for dx in range(3):
-        for dy in range(3):
-            for dz in range(3):
-                if (dx, dy, dz) != (1, 1, 1):
-                    np.maximum(top, padded[dx:dx + nx, dy:dy + ny, dz:dz + nz], out=top)
-    return np.flatnonzero((cube >= top).ravel())
+        Without a ``rotation``, in coherent mode, each channel's sum at the peak
+        is kept (``state.phasors``) for the offset fit.
+        """
+        keep = rotation is None and self.settings.sar.combine == "coherent"
+        refined = self._refiner.refine(state.refine_clusters, centres, rotation, keep)
+        if refined.phasors is not None:
+            state.phasors = refined.phasors
+            self._phasors_changed = True
+        return refined
