@@ -92,8 +92,8 @@ def main() -> None:
               f"{sigmas[0] * _z(level):.3f}; configured {configured.region_sigma})")
     threshold = allowed
     for p in planners:
-        mine = np.concatenate([job[1] == p for job, r in zip(jobs, runs, strict=True)
-                               for _ in range(len(r))])
+        mine = np.array([job[1] == p for job, r in zip(jobs, runs, strict=True)
+                         for _ in range(len(r))], dtype=bool)
         held = score <= threshold
         done = mine & (data[:, 2] > 0)
         print(f"  {p:8s} holds the tag: every step {np.mean(held[mine]):.3f}, "

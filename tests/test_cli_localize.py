@@ -28,7 +28,9 @@ def test_localize_writes_spec_json(logs):
     tags = {t["epc"]: t for t in data["tags"]}
     assert set(tags) == {"E2000017221101441890A001", "NEVERSEEN"}
     a = tags["E2000017221101441890A001"]
-    assert set(a) == {"epc", "x", "y", "z", "cx", "cy", "cz", "dop", "region", "converged", "reads"}
+    assert set(a) == {"epc", "x", "y", "z", "cx", "cy", "cz", "dop", "region", "converged", "reads",
+                      "combine"}
+    assert a["combine"] == "clusters"  # the thesis' preprocessing, the default of localize
     assert abs(a["x"] - 1.2) < 0.15 and abs(a["y"] - 0.8) < 0.15
     region = a["region"]  # the box that holds the tag, around the estimate
     assert set(region) == {"cx", "cy", "cz"}

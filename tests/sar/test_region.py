@@ -45,17 +45,20 @@ def test_box_score_says_whether_a_box_holds_the_tag():
     assert box_score((5.0, 5.0, 5.0), (math.inf,) * 3) == 0.0
 
 
-def _rounds(config: str, rounds: int, max_steps: int):
+def _rounds(config: str, rounds: int, max_steps: int, planner: str = "greedy"):
     settings = load_settings(config)
     scenes = evaluation_scenes(rounds, 900)  # tags off the grid points, no scene tuned for
-    return [run_round(RoundSpec("greedy", i, 900 + i), scenes[i], settings, max_steps)
+    return [run_round(RoundSpec(planner, i, 900 + i), scenes[i], settings, max_steps)
             for i in range(rounds)]
 
 
 @pytest.mark.slow  # over 5 s
+@pytest.mark.parametrize("planner", ["ppo", "greedy", "random", "spiral"])
 @pytest.mark.parametrize("config", ["calibrated", "realistic"])
-def test_the_region_holds_the_tag_at_every_step_where_the_thesis_interval_does_not(config):
-    rounds = _rounds(config, 3, 8 if config == "calibrated" else 20)
+def test_the_region_holds_the_tag_at_every_step_where_the_thesis_interval_does_not(config, planner):
+    if planner == "ppo":
+        pytest.importorskip("stable_baselines3")
+    rounds = _rounds(config, 4, 8 if config == "calibrated" else 20, planner)
     cover = coverage_summary(rounds)
     assert cover["region_every_step"] >= 0.9, cover
     assert cover["region_converged"] >= 0.9, cover
