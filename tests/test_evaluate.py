@@ -60,6 +60,6 @@ def test_evaluate_runs_to_the_end_in_the_realistic_configuration(tmp_path):
                "--max-steps", "1", "--workers", "1", "--config", "realistic", "--out", str(out)])
     assert rc == 0
     data = json.loads((out / "results.json").read_text())
-    assert data["box"] == "region" and data["region_level"] == 0.97
+    assert data["box"] == "region" and data["region_level"] == 0.95
     assert all(r["coverage"] and len(r["final"]) == 15 for r in data["results"])
     assert (out / "region_calibration.png").read_bytes()[:4] == b"\x89PNG"

@@ -32,6 +32,7 @@ import numba
 import numpy as np
 
 from rlsar.config import GridConfig, RegionConfig
+from rlsar.sar.floor_image import FloorImage, holograms_floor_numba
 from rlsar.sar.groups import CoherentGroups
 
 _REFERENCE_CHUNK = 4_000_000  # voxel·reads per numpy block, bounds the temporary memory
@@ -79,34 +80,6 @@ class VoxelGrid:
 def _axis(lo: float, hi: float, step: float) -> np.ndarray:
     n = int(math.floor((hi - lo) / step + 1e-9)) + 1
     return np.round(lo + step * np.arange(n), 9)
-
-
-@dataclass(frozen=True)
-class FloorImage:
-    """The floor bounce in the steering phase of eq. 3.8 (docs/pipeline.md, "Floor image").
-
-    A tag at v over a reflecting floor at height ``z`` is also seen through its
-    image v' = (x, y, 2z − v_z): one way, the channel is
-    h = 1 + Γ (r0/r') e^{−j k1 (r' − r0)} (r0 = |a − v|, r' = |a − v'|,
-    k1 = 2π/λ), and the reader's round-trip phase is 2 k1 r0 − arg(h²). The
-    kernels then compare each read with that phase instead of 2 k1 r0:
-    the term of eq. 3.8 is multiplied by (h̄/|h|)^(2m), where m = 2 when the
-    compared phase is doubled (π-ambiguous reader in channel mode), else 1.
-
-    Γ is scaled by the reader antenna's amplitude pattern, (cos θ'/cos θ0)^(q/2)
-    for a cos^q power pattern pointing down (q = 0: an isotropic antenna).
-
-    Attributes:
-        reflection: Γ, the floor's amplitude reflection coefficient, in [0, 0.7].
-        z: the floor's height [m].
-        phase_multiple: m above (1, or 2 for doubled phases).
-        pattern_exponent: q of the antenna's power pattern.
-    """
-
-    reflection: float
-    z: float = 0.0
-    phase_multiple: int = 1
-    pattern_exponent: float = 0.0
 
 
 def holograms_reference(points: np.ndarray, groups: CoherentGroups,
@@ -171,8 +144,8 @@ def holograms_fast(points: np.ndarray, groups: CoherentGroups,
     )
     if floor is None or floor.reflection <= 0:
         return _holograms_numba(*args)
-    return _holograms_floor_numba(*args, f32(floor.reflection), f32(floor.z),
-                                  int(floor.phase_multiple), f32(floor.pattern_exponent / 2))
+    return holograms_floor_numba(*args, f32(floor.reflection), f32(floor.z),
+                                 int(floor.phase_multiple), f32(floor.pattern_exponent / 2))
 
 
 def bin_reads(groups: CoherentGroups, bin_m: float) -> CoherentGroups:
@@ -352,69 +325,6 @@ def _holograms_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets)
                     s, c = _F(2.0) * s * c, c * c - s * s
                     re[v] += w * c
                     im[v] += w * s
-            for v in range(v1 - v0):
-                out[g, v0 + v] = complex(re[v], im[v])
-    return out
-
-
-@numba.njit(inline="always")
-def _sin_cos(t):  # pragma: no cover - jitted
-    """(sin t, cos t) in single precision, branch-free (see the comment above the kernel)."""
-    t = t - _TWO_PI * np.floor(t * _INV_TWO_PI + _F(0.5))
-    u = _F(0.25) * t
-    u2 = u * u
-    s = u * (_F(1.0) + u2 * (_F(-1.0 / 6) + u2 * (_F(1.0 / 120) + u2 * _F(-1.0 / 5040))))
-    c = _F(1.0) + u2 * (_F(-0.5) + u2 * (_F(1.0 / 24) + u2 * (_F(-1.0 / 720) + u2 * _F(1.0 / 40320))))
-    s, c = _F(2.0) * s * c, c * c - s * s
-    return _F(2.0) * s * c, c * c - s * s
-
-
-@numba.njit(parallel=True, cache=True, fastmath=True)
-def _holograms_floor_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets,
-                           gamma, floor_z, multiple, half_q):  # pragma: no cover - jitted
-    """:func:`_holograms_numba` with the floor image of :class:`FloorImage` in each term."""
-    n_groups = offsets.shape[0] - 1
-    n_vox = vx.shape[0]
-    out = np.empty((n_groups, n_vox), dtype=np.complex128)
-    n_blocks = (n_vox + _VOXEL_BLOCK - 1) // _VOXEL_BLOCK
-    inv_2m = _F(0.5) / _F(multiple)
-    two_floor = _F(2.0) * floor_z
-    for blk in numba.prange(n_blocks):
-        v0 = blk * _VOXEL_BLOCK
-        v1 = min(n_vox, v0 + _VOXEL_BLOCK)
-        bx, by, bz = vx[v0:v1], vy[v0:v1], vz[v0:v1]
-        re = np.empty(v1 - v0, dtype=np.float32)
-        im = np.empty(v1 - v0, dtype=np.float32)
-        for g in range(n_groups):
-            re[:] = 0.0
-            im[:] = 0.0
-            for i in range(offsets[g], offsets[g + 1]):
-                ax, ay, az = px[i], py[i], pz[i]
-                k, phi, w = wavenumber[i], phase[i], weight[i]
-                k1 = k * inv_2m
-                for v in range(v1 - v0):
-                    dx = ax - bx[v]
-                    dy = ay - by[v]
-                    dz = az - bz[v]
-                    dzi = az + bz[v] - two_floor
-                    h2 = dx * dx + dy * dy
-                    r0 = math.sqrt(h2 + dz * dz)
-                    rp = math.sqrt(h2 + dzi * dzi)
-                    s, c = _sin_cos(k * r0 - phi)
-                    sb, cb = _sin_cos(k1 * (rp - r0))
-                    cos_ratio = (dzi * r0) / (max(dz, _F(1e-3)) * rp)
-                    amp = gamma * r0 / rp * math.exp(half_q * math.log(cos_ratio))
-                    # conj(h) / |h| with h = 1 + amp·e^{-jβ}: (1 + amp cos β, amp sin β) / |h|
-                    hr = _F(1.0) + amp * cb
-                    hi = amp * sb
-                    norm = _F(1.0) / (hr * hr + hi * hi)
-                    # (conj(h)/|h|)^2 = conj(h)^2 / |h|^2
-                    ur = (hr * hr - hi * hi) * norm
-                    ui = _F(2.0) * hr * hi * norm
-                    if multiple == 2:
-                        ur, ui = ur * ur - ui * ui, _F(2.0) * ur * ui
-                    re[v] += w * (c * ur - s * ui)
-                    im[v] += w * (c * ui + s * ur)
             for v in range(v1 - v0):
                 out[g, v0 + v] = complex(re[v], im[v])
     return out
