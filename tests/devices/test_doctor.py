@@ -72,3 +72,21 @@ def test_doctor_names_a_track_bound_beyond_grbls_travel_and_exits_2(tmp_path, ca
     assert rc == 2
     assert "PROBLEM  track.x [0, 3.5] m" in captured.out and "$130=3000.000" in captured.out
     assert captured.err == "rlsar: error: rig not ready: 1 problem(s)\n"
+
+
+def test_the_scan_prints_the_channel_offsets_as_config_lines():
+    report = Report()
+    analyse_scan(_line_scan("realistic"), report)
+    lines = {line.split("=")[0].strip(): line.split("=", 1)[1] for line in report.lines
+             if "[reader] channel" in line}
+    khz = [float(v) for v in lines["[reader] channels_khz"].strip(" []").split(",")]
+    printed = np.array([float(v) for v in lines["[reader] channel_offsets_rad"].strip(" []").split(",")])
+    assert len(khz) == printed.size > 10
+    true = SimScanner(TAG, load_settings("realistic"), rng=np.random.default_rng(0))._channel_offset
+    from rlsar.sim.radio import FCC_CHANNELS_HZ
+
+    index = [int(np.argmin(np.abs(FCC_CHANNELS_HZ / 1e3 - k))) for k in khz]
+    expected = true[index] - true[index[0]]
+    error = np.angle(np.exp(2j * (printed - expected))) / 2  # π-ambiguous: offsets modulo π
+    # the floor bounce's phase changes across the band too: a single tag's table is good to ~0.1 rad
+    assert np.sqrt(np.mean(error**2)) < 0.15 and np.abs(error).max() < 0.35, error

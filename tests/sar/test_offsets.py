@@ -60,3 +60,25 @@ def test_coherent_mode_fits_the_simulated_reader_after_tau_init(index):
     truth = {t.epc: (t.x, t.y, t.z) for t in scene.tags}
     errors = [np.linalg.norm(np.subtract(e.position, truth[e.epc])) for e in estimates]
     assert np.median(errors) < 0.08
+
+
+def test_a_calibrated_table_from_the_config_sums_a_lone_tag_coherently():
+    """One tag cannot fit a table (three are needed); ``[reader] channel_offsets_rad`` gives it."""
+    scene = random_scene(1, rng=np.random.default_rng([0xDE7E, 3]), hidden_share=0.0)
+    settings = settings_for_scene(load_settings("realistic"), scene).replace(
+        "sar", combine="coherent")
+    scanner = SimScanner(scene, settings, rng=np.random.default_rng(3))
+    log = scanner.scan(tau_init(settings.track))
+    (alone,) = Localizer(settings, scene.epcs).update(log)
+    assert alone.combine == "channels"  # no table could be fitted from one tag
+    khz = tuple(float(round(f / 1e3)) for f in FCC_CHANNELS_HZ)
+    given = settings.replace("reader", channels_khz=khz,
+                             channel_offsets_rad=tuple(float(o) for o in scanner._channel_offset))
+    (calibrated,) = Localizer(given, scene.epcs).update(log)
+    assert calibrated.combine == "coherent"
+    wrong = settings.replace("reader", channels_khz=khz, channel_offsets_rad=tuple(
+        float(v) for v in np.random.default_rng(1).uniform(-np.pi, np.pi, khz.__len__())))
+    (scrambled,) = Localizer(wrong, scene.epcs).update(log)
+    assert calibrated.coherence > 0.8 > scrambled.coherence  # the right table lines the channels up
+    tag = scene.tags[0]
+    assert np.linalg.norm(np.subtract(calibrated.position, (tag.x, tag.y, tag.z))) < 0.1

@@ -130,6 +130,7 @@ class ReaderConfig:
     """The RFID reader on the carriage (thesis §4.1; docs/hardware.md)."""
 
     channels_khz: tuple[float, ...] = ()  # [kHz] fixed channels; empty: the reader's own hop table
+    channel_offsets_rad: tuple[float, ...] = ()  # [rad] phase offset of each of channels_khz (doctor --scan)
     phase_sign: int = 1  # +1 when the reader's phase grows with distance, −1 when it falls
     silence_s: float = 10.0  # [s] no read this long where tags were read before is a reader fault
 
@@ -142,6 +143,10 @@ class ReaderConfig:
             if not 840_000 <= khz <= 960_000:
                 raise ConfigError(f"reader.channels_khz: {khz:g} kHz is outside UHF RFID's "
                                   f"840–960 MHz")
+        if self.channel_offsets_rad and len(self.channel_offsets_rad) != len(self.channels_khz):
+            raise ConfigError(f"reader.channel_offsets_rad: one offset per channel of "
+                              f"reader.channels_khz ({len(self.channels_khz)}), got "
+                              f"{len(self.channel_offsets_rad)}")
 
 
 @dataclass(frozen=True)

@@ -119,7 +119,7 @@ def analyse_scan(log: ScanLog, report: Report) -> None:
     peak = _rssi_peak(s_m, r.rssi_dbm)
     fits = {sign: _fit_range(s_m, r, peak, sign, period) for sign in (1, -1)}
     sign = max(fits, key=lambda k: fits[k][0])
-    coherence, h, spread = fits[sign]
+    coherence, h, spread, offsets = fits[sign]
     versus = f"coherence {coherence:.2f} against {fits[-sign][0]:.2f} for the other sign"
     if coherence < MIN_COHERENCE:
         report.problem(f"the phase follows neither sign of distance ({versus}): is a tag under the "
@@ -138,6 +138,13 @@ def analyse_scan(log: ScanLog, report: Report) -> None:
                   f"MHz; per-channel phase offsets spread {spread:.2f} rad (circular std)")
         if spread > OFFSET_SPREAD_RAD:
             config["sar"] = {"combine": "channels"}
+        # the reader's offsets as the localizer will see its phase (times phase_sign), from the first
+        relative = np.angle(np.exp(1j * (2 * math.pi / period) * sign * (offsets - offsets[0])))
+        relative = relative * period / (2 * math.pi)
+        report.info("channel offsets, relative to the first (for [sar] combine = \"coherent\" on a "
+                    "calibrated rig; listing channels_khz fixes the reader's hop table):")
+        report.info("[reader] channels_khz = [" + ", ".join(f"{c / 1e3:.0f}" for c in channels) + "]")
+        report.info("[reader] channel_offsets_rad = [" + ", ".join(f"{v:.3f}" for v in relative) + "]")
     else:
         report.ok(f"one channel, {channels[0] / 1e6:.2f} MHz")
         config["radio"]["frequency_hz"] = float(channels[0])
@@ -153,13 +160,15 @@ def _rssi_peak(s_m: np.ndarray, rssi: np.ndarray) -> float:
 
 
 def _fit_range(s_m: np.ndarray, r, peak: float, sign: int,
-               period: float) -> tuple[float, float, float]:
+               period: float) -> tuple[float, float, float, np.ndarray]:
     """How well phase = sign·4π·d/λ + one offset per channel fits, over the tag's range and place.
 
     d = √((s − s₀)² + h²) for trial ranges h and closest points s₀ near the
     RSSI peak; each channel's reads are summed coherently (a one-line
     hologram, thesis eq. 3.8). Returns the best coherence (1: a perfect fit),
-    its range h [m], and the circular spread of the channels' offsets [rad].
+    its range h [m], the circular spread of the channels' offsets [rad], and
+    each channel's offset [rad] (ascending frequency, the tag's own phase
+    included: only their differences are the reader's).
     """
     if s_m.size > MAX_FIT_READS:
         keep = np.linspace(0, s_m.size - 1, MAX_FIT_READS).astype(np.int64)
@@ -168,8 +177,8 @@ def _fit_range(s_m: np.ndarray, r, peak: float, sign: int,
     k = 4 * math.pi * r.frequency_hz / SPEED_OF_LIGHT
     channels, which = np.unique(r.frequency_hz, return_inverse=True)
 
-    def search(s0_values: np.ndarray, h_values: np.ndarray) -> tuple[float, float, float, float]:
-        best = (-1.0, 0.0, 0.0, 0.0)
+    def search(s0_values: np.ndarray, h_values: np.ndarray):
+        best = (-1.0, 0.0, 0.0, 0.0, np.zeros(channels.size))
         h = h_values[:, None]
         for s0 in s0_values:
             d = np.sqrt((s_m[None, :] - s0) ** 2 + h * h)
@@ -181,14 +190,14 @@ def _fit_range(s_m: np.ndarray, r, peak: float, sign: int,
                 unit = sums[i] / np.maximum(np.abs(sums[i]), 1e-12)
                 resultant = min(max(abs(unit.mean()), 1e-12), 1.0)
                 best = (float(coherence[i]), float(h_values[i]), float(s0),
-                        math.sqrt(-2 * math.log(resultant)) / scale)
+                        math.sqrt(-2 * math.log(resultant)) / scale, np.angle(sums[i]) / scale)
         return best
 
     # coarse, then fine: half a wavelength of range error already scrambles the phase
     coarse = search(peak + np.arange(-0.15, 0.151, 0.015), np.arange(0.2, 4.0, 0.01))
     fine = search(coarse[2] + np.arange(-0.015, 0.0151, 0.003),
                   coarse[1] + np.arange(-0.01, 0.0101, 0.001))
-    return fine[0], fine[1], fine[3]
+    return fine[0], fine[1], fine[3], fine[4]
 
 
 def config_lines(config: dict[str, dict[str, object]]) -> list[str]:

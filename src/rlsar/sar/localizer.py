@@ -43,7 +43,7 @@ from rlsar.sar.hologram import (
     floor_kernel,
     grow_cluster,
 )
-from rlsar.sar.offsets import ChannelKey, OffsetTable, fit_offsets
+from rlsar.sar.offsets import ChannelKey, OffsetTable, fit_offsets, given_offsets
 from rlsar.sar.preprocess import prepare
 from rlsar.sar.refine import Refined, Refiner
 
@@ -142,6 +142,7 @@ class Localizer:
         self._plain_mode = "channels" if settings.sar.combine == "coherent" else settings.sar.combine
         self.offsets = OffsetTable({}, 0.0, 0)  # the channel offsets of combine = "coherent"
         self._phasors_changed = False  # a tag's channel sums changed since the last fit
+        self._table_ports: set[int] = set()  # antenna ports the given table was made for
         self._table_version = 0
         for epc in targets or ():
             self._state(epc)
@@ -280,7 +281,17 @@ class Localizer:
         plain = [self._estimate(epc, state) for epc, state in self._tags.items()]
         if self.settings.sar.combine != "coherent":
             return plain
-        if self._phasors_changed:
+        reader = self.settings.reader
+        if reader.channel_offsets_rad:  # a calibrated rig's table: nothing to fit
+            ports = {c.key[1] for s in self._tags.values() for c in s.refine_clusters
+                     if c.key is not None}
+            if not ports <= self._table_ports:
+                self._table_ports |= ports
+                doubled = self.settings.radio.phase_range == "pi"
+                self.offsets = given_offsets(reader.channels_khz, reader.channel_offsets_rad,
+                                             2 if doubled else 1, self._table_ports)
+                self._table_version += 1
+        elif self._phasors_changed:
             self._phasors_changed = False
             self.offsets = fit_offsets({epc: s.phasors for epc, s in self._tags.items()
                                         if s.phasors})

@@ -18,7 +18,7 @@ used only when the tags' channels line up under it (the *alignment*,
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,3 +90,16 @@ def fit_offsets(phasors: Mapping[str, Mapping[ChannelKey, complex]]) -> OffsetTa
 def _unit(z: np.ndarray) -> np.ndarray:
     mag = np.abs(z)
     return np.where(mag > 0, z / np.where(mag > 0, mag, 1.0), 0.0)
+
+
+def given_offsets(channels_khz: Sequence[float], offsets_rad: Sequence[float], phase_multiple: int,
+                  ports: Iterable[int]) -> OffsetTable:
+    """A calibrated rig's table (``[reader] channel_offsets_rad``), for the compared phase.
+
+    θ_c is the reader's offset on channel c; the compared phase carries
+    ``phase_multiple`` times it (2 for the doubled phase of a π-ambiguous
+    reader in channel mode). The same table holds for every antenna port.
+    """
+    rotation = {(port, int(round(khz))): complex(np.exp(1j * phase_multiple * theta))
+                for port in ports for khz, theta in zip(channels_khz, offsets_rad, strict=True)}
+    return OffsetTable(rotation, 1.0, 0)
