@@ -64,7 +64,7 @@ def test_the_region_holds_the_tag_at_every_step_where_the_thesis_interval_does_n
     assert cover["region_converged"] >= 0.9, cover
     # the same measure catches the one-voxel thesis interval
     assert cover["interval_every_step"] < 0.6, cover
-    if config == "realistic":  # hopping and multipath: the error at convergence stays small
+    if config == "realistic":  # hopping and multipath: most tags converge, with a small error
         errors = converged_errors(rounds)
-        assert errors.size >= 25
-        assert errors.mean() <= 0.12 and np.percentile(errors, 90) <= 0.25, errors
+        assert errors.size >= 50  # of 60 (measured 57-60; 37 with greedy and spiral before the candidates)
+        assert errors.mean() <= 0.07 and np.percentile(errors, 90) <= 0.15, errors
