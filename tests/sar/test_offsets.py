@@ -82,3 +82,18 @@ def test_a_calibrated_table_from_the_config_sums_a_lone_tag_coherently():
     assert calibrated.coherence > 0.8 > scrambled.coherence  # the right table lines the channels up
     tag = scene.tags[0]
     assert np.linalg.norm(np.subtract(calibrated.position, (tag.x, tag.y, tag.z))) < 0.1
+
+
+@pytest.mark.slow  # two realistic sessions
+def test_a_coherent_session_localizes_reports_its_mode_and_repeats_bit_for_bit():
+    from rlsar.experiments.episode import run_episode
+    from rlsar.sim.scene import evaluation_scenes
+
+    scene = evaluation_scenes(1, 777)[0]
+    settings = load_settings("realistic").replace("sar", combine="coherent")
+    first = run_episode(scene, settings, "greedy", 5, max_steps=4).to_json()
+    again = run_episode(scene, settings, "greedy", 5, max_steps=4).to_json()
+    assert first == again
+    converged = [t for t in first["tags"] if t["converged"]]
+    assert len(converged) >= 10 and {t["combine"] for t in converged} == {"coherent"}
+    assert np.mean([t["error_m"] for t in converged]) < 0.1

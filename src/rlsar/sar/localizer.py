@@ -286,7 +286,7 @@ class Localizer:
             ports = {c.key[1] for s in self._tags.values() for c in s.refine_clusters
                      if c.key is not None}
             if not ports <= self._table_ports:
-                self._table_ports |= ports
+                self._table_ports = self._table_ports | ports  # a new set: forks share the old one
                 doubled = self.settings.radio.phase_range == "pi"
                 self.offsets = given_offsets(reader.channels_khz, reader.channel_offsets_rad,
                                              2 if doubled else 1, self._table_ports)
@@ -298,8 +298,12 @@ class Localizer:
             self._table_version += 1
         out = []
         for (epc, state), est in zip(self._tags.items(), plain, strict=True):
-            if state.frozen or not self.offsets.usable or est.position is None:
-                out.append(state.result() if state.frozen else est)
+            if state.frozen:
+                out.append(state.result())  # as it was when it met eq. 3.13
+                continue
+            if not self.offsets.usable or est.position is None:
+                state.coherent = None  # what it reports now is its channel-mode estimate
+                out.append(est)
                 continue
             if state.coherent is None or state.coherent[0] != self._table_version:
                 refined = self._refine(state, state.candidates, self.offsets.rotation)
