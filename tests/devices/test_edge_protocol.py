@@ -10,7 +10,13 @@ import pytest
 import zmq
 
 from rlsar.devices.edge import EdgeAgent, EdgeScanner
-from rlsar.devices.protocol import MAX_MESSAGE_BYTES, ProtocolError, parse_trajectory, split_frames
+from rlsar.devices.protocol import (
+    MAX_MESSAGE_BYTES,
+    MAX_SOCKET_BYTES,
+    ProtocolError,
+    parse_trajectory,
+    split_frames,
+)
 from rlsar.records import Feedback, Move, Reads, ScanLog
 
 BOUNDS = {"x": [0.0, 3.0], "y": [0.0, 2.0]}
@@ -124,15 +130,58 @@ def test_a_scan_that_raises_is_an_error_never_done(edge):
     assert thread.is_alive()
 
 
-def test_an_oversized_message_is_refused_unread(edge):
+def test_an_oversized_message_is_answered_with_an_error_unparsed(edge):
     _, port, thread = edge
     sock = _dealer(port)
-    sock.send(b"x" * (MAX_MESSAGE_BYTES + 4096))
-    with pytest.raises(zmq.Again):
-        sock.recv()  # the socket dropped it: no reply, no memory spent
+    reply = _ask(sock, b"x" * (MAX_MESSAGE_BYTES + 4096))
+    assert reply["type"] == "error" and f"over {MAX_MESSAGE_BYTES}" in reply["message"]
     sock.close()
     assert thread.is_alive()
     _hello_still_answered(port)
+
+
+def test_a_message_beyond_the_socket_cap_is_dropped_unread(edge):
+    _, port, thread = edge
+    sock = _dealer(port)
+    sock.send(b"x" * (MAX_SOCKET_BYTES + 4096))
+    with pytest.raises(zmq.Again):
+        sock.recv()  # libzmq drops it before it is read: no memory spent on it
+    sock.close()
+    assert thread.is_alive()
+    _hello_still_answered(port)
+
+
+@pytest.mark.parametrize(("body", "needle"), [
+    ("[" * 5000 + "]" * 5000, "nested deeper than"),
+    ('{"v": 1, "type": "scan", "trajectory": [{"x": ' + "9" * 400 + ', "y": 1}]}',
+     "a number longer than"),
+    ('{"v": 1, "type": "scan", "trajectory": [{"x": 1e300, "y": 1}]}', "outside the track"),
+])
+@pytest.mark.parametrize("client", ["dealer", "req"])
+def test_deep_nesting_and_huge_numbers_are_refused_before_parsing(edge, body, needle, client):
+    """Once a RecursionError and an OverflowError that ended the edge; REQ peers get the error too."""
+    scanner, port, thread = edge
+    if client == "req":
+        sock = zmq.Context.instance().socket(zmq.REQ)
+        sock.setsockopt(zmq.RCVTIMEO, 3000)
+        sock.setsockopt(zmq.LINGER, 0)
+        sock.connect(f"tcp://127.0.0.1:{port}")
+    else:
+        sock = _dealer(port)
+    sock.send(body.encode())
+    reply = json.loads(sock.recv())
+    assert reply["type"] == "error" and needle in reply["message"], reply
+    sock.close()
+    assert scanner.flown == [] and thread.is_alive()
+    _hello_still_answered(port)
+
+
+def test_a_huge_integer_is_not_a_finite_number():
+    from rlsar.records.files import is_finite_number
+
+    assert not is_finite_number(10**400) and is_finite_number(10**300) and not is_finite_number(True)
+    with pytest.raises(ProtocolError, match="must be a finite number"):
+        parse_trajectory([{"x": 10**400, "y": 1.0}], BOUNDS)
 
 
 def test_fuzzed_messages_never_end_the_edge(edge):

@@ -31,7 +31,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from rlsar.devices.protocol import (
-    MAX_MESSAGE_BYTES,
+    MAX_SOCKET_BYTES,
     PROTOCOL_VERSION,
     ProtocolError,
     error_text,
@@ -142,7 +142,7 @@ class EdgeAgent:
         self.auth = None
         self.sock = self.ctx.socket(zmq.ROUTER)
         self.sock.setsockopt(zmq.LINGER, 0)
-        self.sock.setsockopt(zmq.MAXMSGSIZE, MAX_MESSAGE_BYTES + 1024)  # bigger: dropped unread
+        self.sock.setsockopt(zmq.MAXMSGSIZE, MAX_SOCKET_BYTES)  # bigger: dropped unread
         if keys is not None:
             from zmq.auth.thread import ThreadAuthenticator
 
@@ -192,8 +192,9 @@ class EdgeAgent:
         try:
             envelope, msg = split_frames(frames)
         except ProtocolError as exc:
-            if frames and frames[0]:
-                self._send(frames[:1], {"type": "error", "message": error_text(exc)})
+            if frames and frames[0]:  # a REQ peer needs its empty delimiter frame back
+                envelope = frames[:2] if len(frames) > 2 and frames[1] == b"" else frames[:1]
+                self._send(envelope, {"type": "error", "message": error_text(exc)})
             return False
         try:
             if msg["type"] == "hello":

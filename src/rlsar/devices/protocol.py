@@ -17,7 +17,10 @@ from rlsar.records.files import is_finite_number
 from rlsar.records.trajectory import DEFAULT_SPEED_MM_MIN
 
 PROTOCOL_VERSION = 1
-MAX_MESSAGE_BYTES = 1 << 20  # [B] larger messages are refused (the socket drops them unread)
+MAX_MESSAGE_BYTES = 1 << 20  # [B] larger messages are answered with an error, unparsed
+MAX_SOCKET_BYTES = 16 * MAX_MESSAGE_BYTES  # [B] larger still: the socket drops them unread
+MAX_DEPTH = 16  # nesting of arrays and objects in one message (a scan needs 3)
+MAX_NUMBER_CHARS = 32  # characters of one number literal (a float's repr needs at most 24)
 MAX_MOVES = 1000  # moves in one scan request
 MAX_SPEED_MM_MIN = 60_000.0  # [mm/min] 1 m/s: no belt track scans faster
 BOUND_TOLERANCE_M = 1e-9  # [m] rounding allowance at the track ends
@@ -40,9 +43,10 @@ def split_frames(frames: list[bytes]) -> tuple[list[bytes], dict[str, Any]]:
         raise ProtocolError(f"expected one message frame, got {max(0, len(frames) - 1)}")
     if len(body) > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"message of {len(body)} bytes is over {MAX_MESSAGE_BYTES}")
+    check_shape(body)
     try:
         msg = json.loads(body)
-    except (ValueError, UnicodeDecodeError):
+    except (ValueError, UnicodeDecodeError, RecursionError):
         raise ProtocolError("not JSON") from None
     if not isinstance(msg, dict):
         raise ProtocolError("a message is a JSON object with v and type")
@@ -51,6 +55,45 @@ def split_frames(frames: list[bytes]) -> tuple[list[bytes], dict[str, Any]]:
     if not isinstance(msg.get("type"), str):
         raise ProtocolError("type must be a string")
     return envelope, msg
+
+
+def check_shape(body: bytes) -> None:
+    """Refuse, before parsing, a body nested too deep or with a number literal too long.
+
+    The limits are ``MAX_DEPTH`` and ``MAX_NUMBER_CHARS``: past them a parser
+    would recurse out of its stack or build a huge integer.
+
+    Raises:
+        ProtocolError: naming the limit.
+    """
+    depth = run = 0
+    in_string = escaped = False
+    for byte in body:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif byte == 0x5C:  # backslash
+                escaped = True
+            elif byte == 0x22:  # closing quote
+                in_string = False
+            continue
+        if byte in _NUMBER_BYTES:
+            run += 1
+            if run > MAX_NUMBER_CHARS:
+                raise ProtocolError(f"a number longer than {MAX_NUMBER_CHARS} characters")
+            continue
+        run = 0
+        if byte == 0x22:
+            in_string = True
+        elif byte in (0x5B, 0x7B):  # [ {
+            depth += 1
+            if depth > MAX_DEPTH:
+                raise ProtocolError(f"nested deeper than {MAX_DEPTH} levels")
+        elif byte in (0x5D, 0x7D):  # ] }
+            depth -= 1
+
+
+_NUMBER_BYTES = frozenset(b"0123456789+-.eE")
 
 
 def _coordinate(value: Any, key: str, where: str, span: tuple[float, float] | None) -> float:
@@ -97,5 +140,5 @@ def error_text(exc: BaseException) -> str:
     return text if isinstance(exc, ProtocolError) else f"{type(exc).__name__}: {text}"
 
 
-__all__ = ["MAX_MESSAGE_BYTES", "PROTOCOL_VERSION", "ProtocolError", "error_text",
-           "parse_trajectory", "split_frames"]
+__all__ = ["MAX_MESSAGE_BYTES", "MAX_SOCKET_BYTES", "PROTOCOL_VERSION", "ProtocolError",
+           "check_shape", "error_text", "parse_trajectory", "split_frames"]

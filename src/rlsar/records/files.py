@@ -69,9 +69,13 @@ def load_json(path: Path, what: str) -> Any:
 
 
 def is_finite_number(value: Any) -> bool:
-    """Whether ``value`` is an int or float (not a bool) with a finite value."""
-    return (not isinstance(value, bool) and isinstance(value, int | float)
-            and math.isfinite(value))
+    """Whether ``value`` is an int or float (not a bool) with a finite value within float range."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:  # an int beyond float range (a 400-digit integer)
+        return False
 
 
 def finite_or_none(value: float, digits: int | None = None) -> float | None:
