@@ -43,6 +43,18 @@ def test_partial_file_keeps_other_defaults(tmp_path):
         ("[convergence]\npatience = -1\n", "convergence.patience"),
         ("[sar]\nmin_cluster_reads = 2.5\n", "sar.min_cluster_reads"),
         ("[grid\n", "not valid TOML"),
+        ("[sim]\nfeedback_hz = 1e9\n", "sim.feedback_hz"),
+        ("[sar]\nrefine = true\nregion_coherence = [0.5]\nregion_sigmas = [1.0]\n",
+         "sar.region_sigmas"),
+        ("[sar]\nrefine = true\nregion_coherence = [0.7, 0.5]\nregion_sigmas = [1.0, 1.0, 1.0]\n",
+         "sar.region_coherence"),
+        ("[sar]\nregion_box = \"lobes\"\n", "sar.region_box"),
+        ("[sar]\ncombine = \"coherent\"\n", "sar.combine"),
+        ("[sar]\nrefine_candidates = 0\n", "sar.refine_candidates"),
+        ("[sar]\nfloor_reflection = 0.9\n", "sar.floor_reflection"),
+        ("[region]\nfloor_z = 0.5\n", "region.floor_z"),
+        ("[reader]\nchannels_khz = [915250]\nchannel_offsets_rad = [0.1, 0.2]\n",
+         "reader.channel_offsets_rad"),
     ],
 )
 def test_bad_keys_name_the_key(tmp_path, text, needle):

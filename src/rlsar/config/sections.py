@@ -295,7 +295,9 @@ class SimConfig:
             if getattr(self, key) < 0:
                 raise ConfigError(f"sim.{key}: must not be negative, got {getattr(self, key)}")
         if self.feedback_jitter_s * 4 >= 1.0 / self.feedback_hz:
-            raise ConfigError("sim.feedback_jitter_s: must be well below the report period")
+            raise ConfigError(f"sim.feedback_hz, sim.feedback_jitter_s: the jitter "
+                              f"({self.feedback_jitter_s:g} s) must be under a quarter of the report "
+                              f"period 1/feedback_hz ({1.0 / self.feedback_hz:g} s)")
         for key in ("floor_reflection", "surface_reflection"):
             if not 0 <= getattr(self, key) < 1:
                 raise ConfigError(f"sim.{key}: must be in [0, 1), got {getattr(self, key)}")
