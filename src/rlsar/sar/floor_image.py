@@ -13,11 +13,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-# the single-precision constants and voxel block of rlsar.sar.hologram's kernel
-_TWO_PI = np.float32(2.0 * math.pi)
-_INV_TWO_PI = np.float32(1.0 / (2.0 * math.pi))
-_F = np.float32
-_VOXEL_BLOCK = 256
+from rlsar.sar.kernel_math import VOXEL_BLOCK as _VOXEL_BLOCK
+from rlsar.sar.kernel_math import F as _F
+from rlsar.sar.kernel_math import sin_cos
 
 
 @dataclass(frozen=True)
@@ -46,18 +44,6 @@ class FloorImage:
     z: float = 0.0
     phase_multiple: int = 1
     pattern_exponent: float = 0.0
-
-
-@numba.njit(inline="always")
-def _sin_cos(t):  # pragma: no cover - jitted
-    """(sin t, cos t) in single precision, branch-free, as in :mod:`rlsar.sar.hologram`'s kernel."""
-    t = t - _TWO_PI * np.floor(t * _INV_TWO_PI + _F(0.5))
-    u = _F(0.25) * t
-    u2 = u * u
-    s = u * (_F(1.0) + u2 * (_F(-1.0 / 6) + u2 * (_F(1.0 / 120) + u2 * _F(-1.0 / 5040))))
-    c = _F(1.0) + u2 * (_F(-0.5) + u2 * (_F(1.0 / 24) + u2 * (_F(-1.0 / 720) + u2 * _F(1.0 / 40320))))
-    s, c = _F(2.0) * s * c, c * c - s * s
-    return _F(2.0) * s * c, c * c - s * s
 
 
 @numba.njit(parallel=True, cache=True, fastmath=True)
@@ -91,8 +77,8 @@ def holograms_floor_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, off
                     h2 = dx * dx + dy * dy
                     r0 = math.sqrt(h2 + dz * dz)
                     rp = math.sqrt(h2 + dzi * dzi)
-                    s, c = _sin_cos(k * r0 - phi)
-                    sb, cb = _sin_cos(k1 * (rp - r0))
+                    s, c = sin_cos(k * r0 - phi)
+                    sb, cb = sin_cos(k1 * (rp - r0))
                     cos_ratio = (dzi * r0) / (max(dz, _F(1e-3)) * rp)
                     amp = gamma * r0 / rp * math.exp(half_q * math.log(cos_ratio))
                     # conj(h) / |h| with h = 1 + amp·e^{-jβ}: (1 + amp cos β, amp sin β) / |h|

@@ -34,6 +34,8 @@ import numpy as np
 from rlsar.config import GridConfig, RegionConfig
 from rlsar.sar.floor_image import FloorImage, holograms_floor_numba
 from rlsar.sar.groups import CoherentGroups
+from rlsar.sar.kernel_math import VOXEL_BLOCK as _VOXEL_BLOCK
+from rlsar.sar.kernel_math import sin_cos
 
 _REFERENCE_CHUNK = 4_000_000  # voxel·reads per numpy block, bounds the temporary memory
 
@@ -273,25 +275,8 @@ def floor_kernel(kernel, settings):
                        settings.sar.floor_pattern_exponent)
     return functools.partial(kernel, floor=floor)
 
-_TWO_PI = np.float32(2.0 * math.pi)
-_INV_TWO_PI = np.float32(1.0 / (2.0 * math.pi))
-_F = np.float32  # every constant of the kernel in single precision: a float64 literal would promote
 
-
-# The kernel walks blocks of ``_VOXEL_BLOCK`` voxels (in parallel), and within a
-# block each read against every voxel: the innermost loop runs over contiguous
-# voxel coordinate columns, so LLVM vectorises it whatever the group's length
-# (a hopping reader's groups hold a handful of rows each), and a block's
-# accumulators stay in the L1 cache. The arithmetic is single precision (twice
-# the SIMD lanes of double): the phase k|a - v| - phi is then off by about 1e-5
-# rad, four orders below the reader's phase noise (0.087 rad), and a block's
-# sums by about 1e-5 of N. The sine and cosine are branch-free (Taylor series on
-# a quarter of the reduced angle, |u| <= pi/4, then two double-angle steps)
-# instead of math.sin/math.cos, which numba cannot vectorise; the reduction uses
-# np.floor, which keeps float32 (math.floor returns an integer and promotes).
-_VOXEL_BLOCK = 256
-
-
+# the kernel's blocks and single-precision arithmetic: rlsar.sar.kernel_math
 @numba.njit(parallel=True, cache=True, fastmath=True)
 def _holograms_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets):  # pragma: no cover - jitted
     n_groups = offsets.shape[0] - 1
@@ -314,15 +299,7 @@ def _holograms_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets)
                     dx = ax - bx[v]
                     dy = ay - by[v]
                     dz = az - bz[v]
-                    t = k * math.sqrt(dx * dx + dy * dy + dz * dz) - phi
-                    t = t - _TWO_PI * np.floor(t * _INV_TWO_PI + _F(0.5))
-                    u = _F(0.25) * t
-                    u2 = u * u
-                    s = u * (_F(1.0) + u2 * (_F(-1.0 / 6) + u2 * (_F(1.0 / 120) + u2 * _F(-1.0 / 5040))))
-                    c = _F(1.0) + u2 * (_F(-0.5) + u2 * (_F(1.0 / 24) + u2 * (
-                        _F(-1.0 / 720) + u2 * _F(1.0 / 40320))))
-                    s, c = _F(2.0) * s * c, c * c - s * s
-                    s, c = _F(2.0) * s * c, c * c - s * s
+                    s, c = sin_cos(k * math.sqrt(dx * dx + dy * dy + dz * dz) - phi)
                     re[v] += w * c
                     im[v] += w * s
             for v in range(v1 - v0):
