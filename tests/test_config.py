@@ -55,6 +55,11 @@ def test_partial_file_keeps_other_defaults(tmp_path):
         ("[region]\nfloor_z = 0.5\n", "region.floor_z"),
         ("[reader]\nchannels_khz = [915250]\nchannel_offsets_rad = [0.1, 0.2]\n",
          "reader.channel_offsets_rad"),
+        ("[track]\nspeed_mm_min = 5\n", "track.speed_mm_min: 5 mm/min is below track.min_speed_mm_min"),
+        ("[track]\nmin_speed_mm_min = 0.04\nspeed_mm_min = 0.05\n",
+         "track.min_speed_mm_min: 0.04 mm/min is below grbl's slowest feed (1 mm/min)"),
+        ("[track]\nstall_s = 0\n", "track.stall_s"),
+        ("[track]\nhold_max_s = -1\n", "track.hold_max_s"),
     ],
 )
 def test_bad_keys_name_the_key(tmp_path, text, needle):
@@ -81,7 +86,7 @@ def test_replace_validates():
 @pytest.mark.parametrize(("table", "needle"), [
     ({"grid": {"dx": 0.001, "dy": 0.001, "dz": 0.001}}, "grid.dx, dy, dz"),
     ({"grid": {"dx": 1e-6}}, "grid.dx, dy, dz"),
-    ({"track": {"speed_mm_min": 0.01}}, "track.speed_mm_min"),
+    ({"track": {"speed_mm_min": 1.0, "min_speed_mm_min": 1.0}}, "track.speed_mm_min"),
     ({"sim": {"read_rate_hz": 1e9}}, "sim.read_rate_hz"),
     ({"sar": {"refine": True, "refine_factor": 100_000}}, "sar.refine_factor"),
 ])

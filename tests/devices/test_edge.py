@@ -202,7 +202,8 @@ def test_the_edge_flies_within_the_configured_track_not_the_scene(tmp_path):
         sock.setsockopt(zmq.LINGER, 0)
         sock.connect(f"tcp://127.0.0.1:{port}")
         sock.send(json.dumps({"v": 1, "type": "hello"}).encode())
-        assert json.loads(sock.recv())["track"] == {"x": [0.0, 1.0], "y": [0.0, 1.0]}
+        assert json.loads(sock.recv())["track"] == {"x": [0.0, 1.0], "y": [0.0, 1.0],
+                                                    "min_speed_mm_min": 10.0}
         sock.send(json.dumps({"v": 1, "type": "scan", "trajectory": [{"x": 2.5, "y": 1.5}]}).encode())
         reply = json.loads(sock.recv())
         assert reply["type"] == "error" and "outside the track's x [0.0, 1.0]" in reply["message"]

@@ -232,9 +232,46 @@ def test_fuzzed_messages_never_end_the_edge(edge):
 
 
 def test_parse_trajectory_names_the_move_and_key():
-    with pytest.raises(ProtocolError, match=r"move 2: speed_mm_min must be in \(0, 60000\]"):
+    with pytest.raises(ProtocolError, match=r"move 2: speed_mm_min must be in \[1, 60000\]"):
         parse_trajectory([{"x": 1, "y": 1}, {"x": 1, "y": 1, "speed_mm_min": 0}], BOUNDS)
     with pytest.raises(ProtocolError, match="move 1: y 5.0 m is outside the track's y"):
         parse_trajectory([{"x": 1, "y": 5}], BOUNDS)
     with pytest.raises(ProtocolError, match="expected one message frame, got 2"):
         split_frames([b"id", b"a", b"b"])
+
+
+def test_a_speed_grbl_would_round_to_nothing_is_refused_at_the_edge_naming_the_key():
+    """0.04 mm/min used to go out as F0.0: the carriage never moved and the edge waited 2,253 s."""
+    bounds = {**BOUNDS, "min_speed_mm_min": 10.0}
+    with pytest.raises(ProtocolError, match=r"move 1: speed_mm_min must be in \[10, 60000\] mm/min "
+                                            r"\(track.min_speed_mm_min = 10\), got 0.04"):
+        parse_trajectory([{"x": 1, "y": 1, "speed_mm_min": 0.04}], bounds)
+    assert parse_trajectory([{"x": 1, "y": 1, "speed_mm_min": 10}], bounds)[0].speed_mm_min == 10.0
+
+
+def test_what_the_track_says_mid_scan_reaches_the_server_once():
+    import queue
+    import time
+
+    notices: queue.SimpleQueue = queue.SimpleQueue()
+
+    class Held(_Scanner):
+        def scan(self, trajectory):
+            notices.put("the track is held (Hold) at (1.000, 1.000) m: resume with ~")
+            time.sleep(0.6)  # the agent passes it on while the scan goes on
+            notices.put("the track is moving again")
+            return super().scan(trajectory)
+
+    port = _port()
+    agent = EdgeAgent(Held(), f"tcp://127.0.0.1:{port}", track_bounds=BOUNDS, notices=notices)
+    thread = threading.Thread(target=agent.serve, daemon=True)
+    thread.start()
+    told = []
+    client = EdgeScanner(f"tcp://127.0.0.1:{port}", timeout_s=3.0, on_status=told.append)
+    try:
+        client.scan([Move(1.0, 1.0)])
+    finally:
+        client.close()
+        agent.close()
+    assert told == ["edge: the track is held (Hold) at (1.000, 1.000) m: resume with ~",
+                    "edge: the track is moving again"]

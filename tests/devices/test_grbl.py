@@ -1,3 +1,6 @@
+import threading
+import time
+
 import pytest
 
 from rlsar.config import TrackConfig
@@ -152,11 +155,33 @@ def test_a_homing_cycle_that_never_finds_its_switch_is_reset_within_its_bound():
         emu.stop()
 
 
-@pytest.mark.slow  # waits out the move's bound: about 5 s
-def test_an_open_safety_door_ends_the_move_within_its_bound_with_a_feed_hold():
+def test_an_open_safety_door_is_waited_out_and_the_move_completes_once_closed():
     emu = GrblEmulator(time_scale=1.0).start()
     try:
-        track = GrblTrack(emu.port_url, TrackConfig())
+        notices = []
+        track = GrblTrack(emu.port_url, TrackConfig(), on_notice=notices.append)
+        track.connect()
+        rows = []
+
+        def door_opens_then_closes(t, x, y):
+            rows.append((x, y))
+            if len(rows) == 2:
+                emu.open_door()
+                threading.Timer(1.5, lambda: (emu.open_door(False), track.port.write(b"~"))).start()
+
+        track.move_to(0.1, 0.0, 6000.0, door_opens_then_closes)
+        assert abs(rows[-1][0] - 0.1) < 1e-3
+        assert [n.split(" at ")[0] for n in notices] == ["the track is held (Door)",
+                                                          "the track is moving again"]
+        assert "the safety door is open: close it, then resume with ~" in notices[0]
+    finally:
+        emu.stop()
+
+
+def test_a_door_open_longer_than_hold_max_s_ends_the_move_with_a_feed_hold():
+    emu = GrblEmulator(time_scale=1.0).start()
+    try:
+        track = GrblTrack(emu.port_url, TrackConfig(hold_max_s=1.0))
         track.connect()
         rows = []
 
@@ -165,9 +190,53 @@ def test_an_open_safety_door_ends_the_move_within_its_bound_with_a_feed_hold():
             if len(rows) == 2:
                 emu.open_door()
 
-        with pytest.raises(GrblError, match=r"did not arrive within 4.8 s \(state Door.*safety door"):
+        started = time.monotonic()
+        with pytest.raises(GrblError, match=r"held \(Door\) for more than 1 s \(track.hold_max_s\).*"
+                                            r"safety door"):
             track.move_to(0.1, 0.0, 6000.0, door_opens)
-        assert 0 < rows[-1][0] < 0.1
+        assert time.monotonic() - started < 3.0 and 0 < rows[-1][0] < 0.1
+    finally:
+        emu.stop()
+
+
+def test_a_move_that_stops_progressing_is_given_up_after_stall_s_naming_the_key():
+    emu = GrblEmulator(time_scale=1.0).start()
+    try:
+        track = GrblTrack(emu.port_url, TrackConfig(stall_s=1.0))
+        track.connect()
+        rows = []
+
+        def jams(t, x, y):
+            rows.append((x, y))
+            if len(rows) == 2:
+                emu.jammed = True  # grbl says Run, the position stops changing
+
+        started = time.monotonic()
+        with pytest.raises(GrblError, match=r"made no progress for 1 s \(track.stall_s; state Run"):
+            track.move_to(0.1, 0.0, 6000.0, jams)
+        assert time.monotonic() - started < 3.0 and 0 < rows[-1][0] < 0.1
+        deadline = time.monotonic() + 1.0
+        while not emu._hold and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert emu._hold  # the driver sent a feed hold
+    finally:
+        emu.stop()
+
+
+def test_a_slow_move_is_never_given_up_while_it_progresses():
+    emu = GrblEmulator(time_scale=1.0).start()
+    try:
+        notices = []
+        track = GrblTrack(emu.port_url, TrackConfig(stall_s=1.0), on_notice=notices.append)
+        track.connect()
+        emu._override(0x92)  # the feed turned down to 10 % before the move: 0.6 mm/s
+        for _ in range(8):
+            emu._override(0x92)
+        rows = []
+        track.move_to(0.002, 0.0, 360.0, lambda t, x, y: rows.append((t, x)))
+        assert rows[-1][0] - rows[0][0] > 3.0 and abs(rows[-1][1] - 0.002) < 1e-4
+        assert notices == ["grbl's feed override is now 10 %: the track moves at 10 % of the "
+                           "scan speed"]
     finally:
         emu.stop()
 

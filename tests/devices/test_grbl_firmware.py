@@ -4,34 +4,36 @@ The firmware's simulator is a developer tool beside the project (``../shared/too
 these tests build and run it when it is there and skip, saying so, when it is not.
 """
 
+import dataclasses
 import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 from rlsar.config import TrackConfig
-from rlsar.devices import grbl
 from rlsar.devices.grbl import GarbledStatus, GrblError, GrblTrack, parse_status
+from rlsar.errors import TrackError
 
 # beside the project, or wherever RLSAR_GRBL_SIM says (a clone elsewhere, as CI makes)
 GRBL_SIM = Path(os.environ.get("RLSAR_GRBL_SIM")
                 or Path(__file__).resolve().parents[3] / "shared" / "tools" / "grbl-sim")
-SMALL = TrackConfig(x=(0.0, 0.05), y=(0.0, 0.05), antenna_z=2.4, speed_mm_min=400.0)
+# grbl-sim runs grbl's stepper interrupt and its main loop on two threads that share state without
+# locks (its README); under load the stepper was seen to sit still for 10 s in Run while reports
+# still came. A real board's interrupt cannot starve, so the driver's default track.stall_s stays
+# 10 s; on the simulator a move is given 30 s without a step before it is a fault.
+SIMULATOR_STALL_S = 30.0
+SMALL = TrackConfig(x=(0.0, 0.05), y=(0.0, 0.05), antenna_z=2.4, speed_mm_min=400.0,
+                    stall_s=SIMULATOR_STALL_S)
 
 
 # grbl-sim steps the AVR's 16 MHz clock in software (about 1.3 cores here) and falls behind real
-# time when the machine is busy: a CI run measured 13 of 29 mm in 11.6 s, 0.45x real time. A real
-# board keeps time, so the driver's bound stays 1.5x; on the simulator moves may take 3x their plan.
-SIMULATOR_MOVE_MARGIN = 3.0
-
-
-@pytest.fixture(autouse=True)
-def simulator_time(monkeypatch):
-    monkeypatch.setattr(grbl, "MOVE_MARGIN", SIMULATOR_MOVE_MARGIN)
+# time when the machine is busy (a CI run measured 0.45x real time). The driver gives a move up on
+# lost progress, not on lost time, so the tests need no allowance for it.
 
 
 @pytest.fixture(scope="module")
@@ -107,8 +109,8 @@ def _configure(url, *lines):
 
 
 HOMING = ("$130=50", "$131=50", "$25=3000", "$24=600", "$27=1", "$22=1", "$20=1")  # soft limits on
-HOMED = TrackConfig(x=(0.0, 0.04), y=(0.0, 0.04), antenna_z=2.4, speed_mm_min=400.0,
-                    machine_origin=(-0.045, -0.045))
+HOMED = TrackConfig(x=(0.0, 0.045), y=(0.0, 0.045), antenna_z=2.4, speed_mm_min=400.0,
+                    machine_origin=(-0.045, -0.045), stall_s=SIMULATOR_STALL_S)
 
 
 def test_a_fresh_board_connects_and_moves_to_the_setpoint(board):
@@ -201,7 +203,6 @@ def test_homing_on_starts_locked_and_is_refused_naming_h_and_x(rig):
 def test_homing_that_fails_is_one_line_not_a_hang(rig):
     """grbl-sim simulates no limit switches (its pins read as closed): ``$H`` fails, as a board
     with a stuck switch would, and the driver says so in one line within the cycle's bound."""
-    import dataclasses
 
     _configure(rig.url, *HOMING)
     url = rig.power_cycle()
@@ -259,22 +260,91 @@ def test_a_board_woken_from_sleep_is_refused_until_unlocked(board):
     track.close()
 
 
-@pytest.mark.slow  # waits out the move's bound: about 7 s
-def test_a_feed_hold_from_outside_ends_the_move_within_its_bound(board):
-    track = GrblTrack(board, SMALL)
+FEED_DOWN_10 = b"\x92"  # grbl 1.1's realtime byte: feed override -10 %
+
+
+@pytest.mark.slow  # a 10 mm move at half its feed on a simulator slower than real time
+def test_a_feed_override_turned_to_half_mid_move_completes_and_is_reported(board):
+    notices = []
+    track = GrblTrack(board, SMALL, on_notice=notices.append)
     track.connect()
     rows = []
 
-    def operator_holds(t, x, y):  # a pendant's feed hold as the move starts
+    def operator_turns_the_feed_down(t, x, y):  # a pendant's feed knob, a step per 0.1 s
+        rows.append((t, x, y))  # (grbl takes one override step per pass of its main loop)
+        if 2 <= len(rows) <= 6:
+            track.port.write(FEED_DOWN_10)
+
+    track.move_to(0.01, 0.0, 400.0, operator_turns_the_feed_down)
+    assert abs(rows[-1][1] - 0.01) < 1e-3
+    assert track.feed_override_pct == 50
+    assert any("feed override is now 50 %" in n for n in notices), notices
+    track.close()
+
+
+@pytest.mark.slow  # a 20 s feed hold, as someone walks under the track, then the rest of the move
+def test_a_20_s_feed_hold_then_resume_completes_the_scan_telling_the_server_once(board):
+    notices = []
+    track = GrblTrack(board, SMALL, on_notice=notices.append)
+    track.connect()
+    rows = []
+    resume = threading.Timer(20.0, lambda: track.port.write(b"~"))
+
+    def operator_holds(t, x, y):
+        rows.append((x, y))
+        if len(rows) == 2:
+            track.hold()
+            resume.start()
+
+    started = time.monotonic()
+    try:
+        track.move_to(0.01, 0.0, 400.0, operator_holds)
+    finally:
+        resume.cancel()
+    assert time.monotonic() - started > 20.0  # longer than track.stall_s = 10 s: a hold is no stall
+    assert abs(rows[-1][0] - 0.01) < 1e-3
+    held = [n for n in notices if "held" in n]
+    assert len(held) == 1 and "Hold" in held[0] and "hold_max_s" in held[0], notices
+    assert notices[-1] == "the track is moving again"
+    track.close()
+
+
+@pytest.mark.slow  # waits out a hold_max_s of 2 s
+def test_a_hold_longer_than_hold_max_s_ends_the_move_naming_the_key(board):
+    track = GrblTrack(board, dataclasses.replace(SMALL, hold_max_s=2.0))
+    track.connect()
+    rows = []
+
+    def operator_holds(t, x, y):
         rows.append((x, y))
         if len(rows) == 2:
             track.hold()
 
-    bound = track.move_timeout_s(10.0, 400.0)
     started = time.monotonic()
-    with pytest.raises(GrblError, match=r"did not arrive within .* s \(state Hold"):
+    with pytest.raises(GrblError, match=r"held \(Hold\) for more than 2 s \(track.hold_max_s\)"):
         track.move_to(0.01, 0.0, 400.0, operator_holds)
-    assert time.monotonic() - started < bound + 2 and rows[-1][0] < 0.01
+    assert time.monotonic() - started < 2.0 + 3.0 and rows[-1][0] < 0.01
+    track.close()
+
+
+def test_a_carriage_outside_the_bounds_is_refused_before_it_moves(board):
+    inner = dataclasses.replace(SMALL, x=(0.02, 0.05), y=(0.02, 0.05))  # a scene's tighter bounds
+    track = GrblTrack(board, inner)
+    track.connect()  # a fresh board stands at machine (0, 0): outside
+    with pytest.raises(TrackError, match=r"carriage is at \(0.0000, 0.0000\) m, outside the track "
+                                         r"bounds x \[0.02, 0.05\].*nothing was moved"):
+        track.move_to(0.03, 0.03, 400.0, lambda *a: None)
+    time.sleep(0.5)
+    assert track.poll() == (0.0, 0.0)
+    track.close()
+
+
+def test_a_speed_below_the_minimum_is_refused_before_anything_is_sent(board):
+    track = GrblTrack(board, SMALL)
+    track.connect()
+    with pytest.raises(TrackError, match=r"speed 0.04 mm/min is below .*track.min_speed_mm_min = 10"):
+        track.move_to(0.01, 0.0, 0.04, lambda *a: None)
+    assert track.poll() == (0.0, 0.0)
     track.close()
 
 

@@ -65,3 +65,34 @@ def test_an_out_of_bounds_trajectory_is_refused_before_moving(tmp_path):
         assert emu.moves == []
     finally:
         emu.stop()
+
+
+def test_a_carriage_outside_a_scenes_tighter_bounds_is_refused_before_it_moves(tmp_path):
+    """Seen before: the first leg was flown from outside the bounds and the edge answered done."""
+    emu = GrblEmulator(time_scale=30.0).start()
+    try:
+        tight = _settings().replace("track", x=(0.5, 2.5), y=(0.5, 1.5))
+        track = GrblTrack(emu.port_url, tight.track)
+        track.connect()  # the carriage stands at (0, 0)
+        scanner = HardwareScanner(track, SimReader(SCENE, tight, rng=np.random.default_rng(0)),
+                                  record=tmp_path)
+        with pytest.raises(ScanAborted, match=r"carriage is at \(0.0000, 0.0000\) m, outside the "
+                                              r"track bounds x \[0.5, 2.5\], y \[0.5, 1.5\] m"):
+            scanner.scan([Move(1.0, 1.0), Move(2.0, 1.0)])
+        assert emu.moves == []
+    finally:
+        emu.stop()
+
+
+def test_a_move_too_slow_for_the_track_is_refused_before_moving():
+    emu = GrblEmulator(time_scale=30.0).start()
+    try:
+        track = GrblTrack(emu.port_url, _settings().track)
+        track.connect()
+        scanner = HardwareScanner(track, SimReader(SCENE, _settings(), rng=np.random.default_rng(0)))
+        with pytest.raises(TrackError, match=r"move 2: speed 0.04 mm/min is below the slowest the "
+                                             r"track flies, track.min_speed_mm_min = 10 mm/min"):
+            scanner.scan([Move(0.5, 0.5), Move(1.0, 0.5, 0.04)])
+        assert emu.moves == []
+    finally:
+        emu.stop()

@@ -18,7 +18,12 @@ from rlsar.config import load_settings
 from rlsar.records import write_json
 
 
-def _open_track(url: str, settings):
+def echo_notice(message: str) -> None:
+    """Print what the track says while a scan goes on (a hold, a feed override), once each."""
+    click.echo(f"rlsar: {message}", err=True)
+
+
+def _open_track(url: str, settings, on_notice=echo_notice):
     """A connected GrblTrack; ``emulator[?scale=N]`` starts the built-in grbl emulator."""
     from urllib.parse import parse_qs, urlparse
 
@@ -31,13 +36,13 @@ def _open_track(url: str, settings):
         scale = float(parse_qs(urlparse(url).query).get("scale", ["1"])[0])
         emulator = GrblEmulator(time_scale=scale).start()
         url = emulator.port_url
-    track = GrblTrack(url, settings.track)
+    track = GrblTrack(url, settings.track, on_notice=on_notice)
     track.connect()
     return track, emulator
 
 
 def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,
-                   record: Path | None):
+                   record: Path | None, on_notice=echo_notice):
     import numpy as np
 
     from rlsar.devices.reader_urls import open_reader
@@ -45,7 +50,7 @@ def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,
 
     reader = open_reader(reader_url, scene=scene, settings=settings,
                          rng=np.random.default_rng(seed))
-    track, emulator = _open_track(track_url, settings)
+    track, emulator = _open_track(track_url, settings, on_notice)
     scanner = HardwareScanner(track, reader, record=record, silence_s=settings.reader.silence_s)
     return scanner, track, emulator
 
@@ -65,6 +70,8 @@ def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,
 def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: str, bind: str,
          keys_dir: Path | None, record: Path | None, seed: int, max_scans: int | None) -> None:
     """The edge agent: drives the track and the reader for a server over ZeroMQ."""
+    import queue
+
     from rlsar.devices.edge import EdgeAgent
     from rlsar.experiments.episode import load_scene
     from rlsar.sim.scene import settings_on_a_real_track
@@ -73,9 +80,17 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
     scene = load_scene(scene_path) if scene_path else None
     if scene is not None:  # the configuration bounds the real track, whatever the scene says
         settings = settings_on_a_real_track(settings, scene)
-    scanner, track, emulator = _local_scanner(track_url, reader_url, scene, settings, seed, record)
-    agent = EdgeAgent(scanner, bind, keys=keys_dir,
-                      track_bounds={"x": list(settings.track.x), "y": list(settings.track.y)})
+    notices: queue.SimpleQueue = queue.SimpleQueue()
+
+    def tell(message: str) -> None:  # on the edge's own stderr, and on to the server
+        echo_notice(message)
+        notices.put(message)
+
+    scanner, track, emulator = _local_scanner(track_url, reader_url, scene, settings, seed, record,
+                                              tell)
+    agent = EdgeAgent(scanner, bind, keys=keys_dir, notices=notices,
+                      track_bounds={"x": list(settings.track.x), "y": list(settings.track.y),
+                                    "min_speed_mm_min": settings.track.min_speed_mm_min})
     click.echo(f"rlsar edge: serving on {bind}", err=True)
     try:
         agent.serve(max_requests=max_scans)
@@ -135,7 +150,8 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     if edge_url is not None:
         from rlsar.devices.edge import EdgeScanner
 
-        scanner = EdgeScanner(edge_url, keys=keys_dir, timeout_s=timeout_s, record=record)
+        scanner = EdgeScanner(edge_url, keys=keys_dir, timeout_s=timeout_s, record=record,
+                              on_status=echo_notice)
         closers.append(scanner.close)
     else:
         scanner, track, emulator = _local_scanner(track_url, reader_url, scene, settings, seed,

@@ -7,7 +7,6 @@ of range is a :class:`~rlsar.errors.ConfigError` naming ``section.key``.
 
 from rlsar.config.loading import PACKAGED_CONFIGS, load_settings, settings_from_dict, settings_to_dict
 from rlsar.config.sections import (
-    BOUND_TOLERANCE_M,
     DEFAULT_MAX_STEPS,
     SPEED_OF_LIGHT,
     CameraConfig,
@@ -20,13 +19,13 @@ from rlsar.config.sections import (
     Settings,
     SimConfig,
     SiteConfig,
-    Span,
-    TrackConfig,
 )
+from rlsar.config.track import BOUND_TOLERANCE_M, GRBL_MIN_FEED_MM_MIN, Span, TrackConfig
 from rlsar.config.training import TrainConfig
 
 __all__ = [
-    "BOUND_TOLERANCE_M", "DEFAULT_MAX_STEPS", "PACKAGED_CONFIGS", "SPEED_OF_LIGHT", "CameraConfig",
+    "BOUND_TOLERANCE_M", "DEFAULT_MAX_STEPS", "GRBL_MIN_FEED_MM_MIN", "PACKAGED_CONFIGS",
+    "SPEED_OF_LIGHT", "CameraConfig",
     "ConvergenceConfig", "GridConfig", "RadioConfig", "ReaderConfig", "RegionConfig", "SarConfig",
     "Settings", "SimConfig", "SiteConfig", "Span", "TrackConfig", "TrainConfig", "load_settings",
     "settings_from_dict", "settings_to_dict",

@@ -8,7 +8,8 @@ import tomllib
 from pathlib import Path
 from typing import Any, get_type_hints
 
-from rlsar.config.sections import Settings, SimConfig, Span
+from rlsar.config.checks import Span
+from rlsar.config.sections import Settings, SimConfig
 from rlsar.errors import ConfigError
 
 PACKAGED_CONFIGS = ("calibrated", "realistic")  # data/NAME.toml, given by name instead of a path

@@ -7,60 +7,13 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from rlsar.config.checks import _choice, _positive, _span
+from rlsar.config.track import Span, TrackConfig
 from rlsar.config.training import TrainConfig
-from rlsar.errors import ConfigError, TrackError
+from rlsar.errors import ConfigError
 
-Span = tuple[float, float]
 SPEED_OF_LIGHT = 299_792_458.0  # [m/s]
-BOUND_TOLERANCE_M = 1e-9  # [m] rounding allowance at the track ends
 DEFAULT_MAX_STEPS = 20  # planner steps after τ_init before a session stops (thesis §6.1)
-
-
-def _span(lo: float, hi: float) -> Span:
-    return (float(lo), float(hi))
-
-
-@dataclass(frozen=True)
-class TrackConfig:
-    """The 2D ceiling track (thesis §3.2.1, footnote 1)."""
-
-    x: Span = _span(0.0, 3.0)  # [m] antenna x bounds
-    y: Span = _span(0.0, 2.0)  # [m] antenna y bounds
-    antenna_z: float = 2.4  # [m] height of the antenna plane
-    speed_mm_min: float = 1000.0  # [mm/min] scan speed (thesis footnote 2)
-    machine_origin: Span = _span(0.0, 0.0)  # [m] grbl machine position (MPos) of track point (0, 0)
-    home: bool = False  # run grbl's homing cycle ($H) at connect
-
-    def check(self) -> None:
-        """Raise ConfigError, naming the key, if a value is out of range."""
-        _increasing("track.x", self.x)
-        _increasing("track.y", self.y)
-        _positive("track.speed_mm_min", self.speed_mm_min)
-
-    def to_machine(self, x: float, y: float) -> tuple[float, float]:
-        """Track (x, y) [m] as a grbl machine position [m] (docs/hardware.md, frames)."""
-        return (x + self.machine_origin[0], y + self.machine_origin[1])
-
-    def from_machine(self, mx: float, my: float) -> tuple[float, float]:
-        """A grbl machine position [m] in track coordinates [m]."""
-        return (mx - self.machine_origin[0], my - self.machine_origin[1])
-
-    def contains(self, x: float, y: float) -> bool:
-        """Whether (x, y) [m] lies within the track bounds."""
-        tol = BOUND_TOLERANCE_M
-        return (self.x[0] - tol <= x <= self.x[1] + tol) and (self.y[0] - tol <= y <= self.y[1] + tol)
-
-    def require(self, x: float, y: float, where: str = "setpoint") -> None:
-        """Refuse a setpoint outside the track bounds: it is never clamped.
-
-        Raises:
-            TrackError: naming the setpoint and the bounds.
-        """
-        if not self.contains(x, y):
-            raise TrackError(
-                f"{where} ({x:.4f}, {y:.4f}) m is outside the track bounds "
-                f"x [{self.x[0]}, {self.x[1]}], y [{self.y[0]}, {self.y[1]}]"
-            )
 
 
 @dataclass(frozen=True)
@@ -378,18 +331,3 @@ class Settings:
         updated = dataclasses.replace(self, **{section: dataclasses.replace(current, **values)})
         updated.check()
         return updated
-
-
-def _positive(name: str, value: float) -> None:
-    if not value > 0:
-        raise ConfigError(f"{name}: must be positive, got {value}")
-
-
-def _increasing(name: str, span: Span) -> None:
-    if not span[1] > span[0]:
-        raise ConfigError(f"{name}: upper bound {span[1]} must exceed lower bound {span[0]}")
-
-
-def _choice(name: str, value: str, options: tuple[str, ...]) -> None:
-    if value not in options:
-        raise ConfigError(f"{name}: must be one of {', '.join(options)}, got {value!r}")

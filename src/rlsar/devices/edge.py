@@ -6,7 +6,8 @@ like any other. Messages are JSON with a protocol version ``v``:
 
 - server → edge: ``hello``; ``scan`` with a trajectory (the moves of ``trajectory.json``).
 - edge → server: ``hello`` (bounds, position); while scanning, ``feedback``
-  and ``reads`` chunks as they arrive and a ``heartbeat`` every second;
+  and ``reads`` chunks as they arrive, a ``heartbeat`` every second, and a
+  ``status`` line when the track is held or its feed override changes;
   then ``done`` (the final position) or ``error`` (a one-line reason).
 
 The edge binds to loopback unless CurveZMQ keys are given (``rlsar keys``);
@@ -23,7 +24,7 @@ import os
 import queue
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
@@ -123,7 +124,8 @@ class EdgeAgent:
     """Serves scans of a local Scanner (a HardwareScanner) to one server at a time."""
 
     def __init__(self, scanner: Any, bind: str, *, keys: str | Path | None = None,
-                 track_bounds: dict[str, Any] | None = None) -> None:
+                 track_bounds: dict[str, Any] | None = None,
+                 notices: queue.SimpleQueue | None = None) -> None:
         zmq = _zmq()
         if not is_loopback(bind) and keys is None:
             raise LinkError(f"{bind}: binding beyond loopback needs CurveZMQ keys (rlsar keys DIR)")
@@ -135,6 +137,7 @@ class EdgeAgent:
                                   f"(rlsar keys {keys})")
         self.scanner = scanner
         self.track_bounds = track_bounds or {}
+        self.notices = notices  # what the track says while a scan goes on, passed to the server
         self._stop = threading.Event()
         self._idle = threading.Event()
         self._idle.set()
@@ -238,6 +241,7 @@ class EdgeAgent:
             log = self.scanner.partial() if isinstance(self.scanner, LiveScanner) else None
             if log is not None:
                 sent_fb, sent_reads = self._send_new(ident, log, sent_fb, sent_reads)
+            self._send_notices(ident)
             if time.monotonic() - last_beat >= HEARTBEAT_S:
                 self._send(ident, {"type": "heartbeat"})
                 last_beat = time.monotonic()
@@ -246,10 +250,16 @@ class EdgeAgent:
             final = self.scanner.partial()
         if final is not None:
             self._send_new(ident, final, sent_fb, sent_reads)
+        self._send_notices(ident)
         if "error" in result:
             self._send(ident, {"type": "error", "message": result["error"]})
         else:
             self._send(ident, {"type": "done", "position": list(self.scanner.position)})
+
+    def _send_notices(self, ident: list[bytes]) -> None:
+        """Pass on what the track said (a hold, a feed override) as ``status`` messages."""
+        while self.notices is not None and not self.notices.empty():
+            self._send(ident, {"type": "status", "message": self.notices.get()})
 
     def _send_new(self, ident: list[bytes], log: ScanLog, sent_fb: int,
                   sent_reads: int) -> tuple[int, int]:
@@ -284,12 +294,15 @@ class EdgeScanner:
             for a non-loopback edge.
         timeout_s: silence after which the edge is given up.
         record: folder that receives every feedback row and read as it arrives.
+        on_status: told each ``status`` line the edge sends (a held track, a feed override).
     """
 
     def __init__(self, endpoint: str, *, keys: str | Path | None = None,
-                 timeout_s: float = TIMEOUT_S, record: str | Path | None = None) -> None:
+                 timeout_s: float = TIMEOUT_S, record: str | Path | None = None,
+                 on_status: Callable[[str], None] | None = None) -> None:
         zmq = _zmq()
         self.endpoint = endpoint
+        self.on_status = on_status
         self.timeout_s = timeout_s
         self.keys = keys
         if keys is not None:  # every key checked before the socket exists
@@ -367,6 +380,8 @@ class EdgeScanner:
                     parts.append(reads)
                     if out is not None:
                         out.reads(reads)
+                elif kind == "status" and self.on_status is not None:
+                    self.on_status(f"edge: {' '.join(str(msg.get('message')).split())[:500]}")
                 elif kind == "done":
                     self._position = tuple(msg["position"])
                     return log()

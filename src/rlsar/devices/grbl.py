@@ -12,9 +12,11 @@ from __future__ import annotations
 import math
 import re
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 
 from rlsar.config import TrackConfig
+from rlsar.devices.grbl_board import BoardSettings
+from rlsar.devices.grbl_move import MoveWatch
 from rlsar.devices.grbl_protocol import (
     GRBL_ALARMS,
     GRBL_ERRORS,
@@ -32,15 +34,10 @@ __all__ = ["GRBL_ALARMS", "GRBL_ERRORS", "GarbledStatus", "GrblError", "GrblTrac
            "open_serial", "parse_status"]
 
 POLL_HZ = 10.0  # [Hz] status polling while moving (grbl wiki: 5 Hz recommended, 10 Hz works)
-ARRIVAL_TOLERANCE_M = 0.0005  # [m] Idle within this of the setpoint counts as arrived
 GREETING_TIMEOUT_S = 5.0
 LINE_TIMEOUT_S = 5.0
 STATUS_RETRY_S = 0.5  # [s] a status report not answered within this is asked for again
-MOVE_MARGIN = 1.5  # a move may take this many times its planned duration before it is a fault
-MOVE_SLACK_S = 3.0  # [s] plus this, for the status round trips and a slow start
-HOMING_SEARCH_SCALE = 1.5  # grbl searches up to 1.5 × $130/$131 for a switch (HOMING_AXIS_SEARCH_SCALAR)
-HOMING_LOCATE_SCALE = 5.0  # and up to 5 × $27 pull-off at the locate feed (HOMING_AXIS_LOCATE_SCALAR)
-DEFAULT_ACCEL_MM_S2 = 10.0  # grbl's default $120/$121, used where the board does not report one
+START_TOLERANCE_M = 0.0005  # [m] a carriage this far outside the bounds still counts as inside
 
 class GrblTrack:
     """A 2D track driven by grbl 1.1 over a serial port.
@@ -50,14 +47,19 @@ class GrblTrack:
         track: bounds and speed; every setpoint is checked against the bounds.
         poll_hz: status polling rate while moving.
         clock: the host clock that timestamps feedback rows (Unix seconds).
+        on_notice: told, once each, what an operator is doing to a move that goes on:
+            a feed hold or open door and its end, a changed feed override.
     """
 
     def __init__(self, url: str, track: TrackConfig, *, poll_hz: float = POLL_HZ,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.time,
+                 on_notice: Callable[[str], None] | None = None) -> None:
         self.url = url
         self.track = track
         self.poll_hz = poll_hz
         self.clock = clock
+        self.on_notice = on_notice
+        self.feed_override_pct = 100  # grbl's feed override, from the last Ov: field
         self.port = open_serial(url)
         self.settings: dict[str, str] = {}
         self.version = ""  # from the greeting, e.g. "1.1h"
@@ -153,14 +155,6 @@ class GrblTrack:
                 self.settings[key] = value.split()[0]
         self.build_options = self._build_options()
 
-    def setting_problems(self) -> list[str]:
-        """Every way the board's settings contradict the configuration, one line each."""
-        problems = [*self._unit_and_rate_problems(), *self._travel_problems()]
-        if self.track.home and not self.homing_enabled:
-            problems.append("track.home = true but homing is disabled on the board ($22=0): enable "
-                            "it with $22=1 (limit switches fitted) or set track.home = false")
-        return problems
-
     def reset(self) -> None:
         """Soft-reset the board (Ctrl-X) and wait for its ``Grbl 1.1`` greeting."""
         self._write(b"\x18")
@@ -183,64 +177,32 @@ class GrblTrack:
                 return m.group(1)
         return ""
 
-    def _setting(self, key: str, default: float) -> float:
-        try:
-            return float(self.settings[key])
-        except (KeyError, ValueError):
-            return default
-
     @property
     def work_offset_mm(self) -> tuple[float, float, float]:
         """The work offset in force, G54 + G92 [mm] (moves are G53: it does not move the track)."""
         return self._wco or (0.0, 0.0, 0.0)
 
     @property
-    def homing_enabled(self) -> bool:
-        """``$22=1``: grbl has a homing cycle, starts locked in Alarm and soft limits may be on."""
-        return self.settings.get("$22", "0") == "1"
+    def board(self) -> BoardSettings:
+        """The board's settings and build options as read at connect (``$$``, ``$I``)."""
+        return BoardSettings(self.settings, self.build_options)
+
+    def setting_problems(self) -> list[str]:
+        """Every way the board's settings contradict the configuration, one line each."""
+        return self.board.problems(self.track)
 
     def machine_space_m(self, axis: int) -> tuple[float, float]:
-        """The machine positions [m] grbl can reach on one axis (0: X, 1: Y).
+        """The machine positions [m] grbl can reach on one axis (0: X, 1: Y); see BoardSettings."""
+        return self.board.machine_space_m(axis)
 
-        After homing, grbl sets the switch position to 0 and the travel is
-        negative, −``$130``…0, unless the firmware was built with
-        HOMING_FORCE_SET_ORIGIN (``Z`` in ``$I``'s options). Without homing,
-        0 is wherever the carriage stood at power-up and the travel is taken
-        as 0…``$130``.
-        """
-        travel = self._setting(("$130", "$131")[axis], math.inf) / 1000.0
-        if self.homing_enabled and "Z" not in self.build_options:
-            return (-travel, 0.0)
-        return (0.0, travel)
+    @property
+    def homing_enabled(self) -> bool:
+        """``$22=1``: grbl has a homing cycle, starts locked in Alarm and soft limits may be on."""
+        return self.board.homing_enabled
 
-    def _travel_problems(self) -> Iterator[str]:
-        """Track bounds that, through ``track.machine_origin``, leave grbl's machine space."""
-        for i, (key, axis, (lo, hi)) in enumerate((("$130", "x", self.track.x),
-                                                   ("$131", "y", self.track.y))):
-            if key not in self.settings:
-                continue
-            m_lo, m_hi = self.machine_space_m(i)
-            origin = self.track.machine_origin[i]
-            if lo + origin < m_lo - 1e-9 or hi + origin > m_hi + 1e-9:
-                hint = (f"set track.machine_origin {axis} to {m_lo - lo:g}" if hi - lo <= m_hi - m_lo
-                        else f"raise {key}")
-                homed = ", negative after homing ($22=1)" if m_lo < 0 else ""
-                yield (
-                    f"track.{axis} [{lo:g}, {hi:g}] m with track.machine_origin {axis} = {origin:g} m "
-                    f"is machine {axis} [{lo + origin:g}, {hi + origin:g}] m, outside grbl's travel "
-                    f"[{m_lo:g}, {m_hi:g}] m ({key}={self.settings[key]} mm{homed}): {hint}")
-
-    def _unit_and_rate_problems(self) -> Iterator[str]:
-        """Reports in inches ($13=1) and a max rate ($110, $111) below the scan speed."""
-        if self.settings.get("$13", "0").strip() == "1":
-            yield "grbl reports positions in inches ($13=1); rlsar works in mm: send $13=0"
-        speed = self.track.speed_mm_min
-        for key, axis in (("$110", "X"), ("$111", "Y")):
-            if key in self.settings and float(self.settings[key]) < speed:
-                yield (
-                    f"grbl's {axis} max rate {key}={self.settings[key]} mm/min is below "
-                    f"track.speed_mm_min = {speed:g}: grbl would fly slower than the scan assumes; "
-                    f"raise {key} or lower the speed")
+    def homing_timeout_s(self) -> float:
+        """The longest a homing cycle ($H) may take [s] (BoardSettings.homing_timeout_s)."""
+        return self.board.homing_timeout_s()
 
     def _check_state_and_home(self) -> None:
         """Home when ``track.home`` asks; refuse Alarm, Door, Check and Sleep with what to do."""
@@ -255,15 +217,6 @@ class GrblTrack:
         if state != "Idle":
             help_ = STATE_HELP.get(state.split(":")[0], "reset the board")
             raise GrblError(f"grbl: cannot scan from state {state}: {help_}")
-
-    def homing_timeout_s(self) -> float:
-        """The longest a homing cycle ($H) may take [s]: search and locate on both axes, doubled."""
-        seek = self._setting("$25", 500.0) / 60.0  # [mm/s]
-        locate = self._setting("$24", 25.0) / 60.0
-        pull_off = self._setting("$27", 1.0)
-        travel = max(self._setting("$130", 200.0), self._setting("$131", 200.0))
-        one = HOMING_SEARCH_SCALE * travel / seek + 2 * HOMING_LOCATE_SCALE * pull_off / locate
-        return MOVE_MARGIN * 2 * one + MOVE_SLACK_S
 
     def home(self) -> None:
         """Run grbl's homing cycle (``$H``) and wait for it; a cycle that overruns is reset."""
@@ -294,7 +247,8 @@ class GrblTrack:
 
     def poll(self) -> tuple[float, float]:
         """Ask for one status report and return the antenna (x, y) in track coordinates [m]."""
-        return self._track_position(self._status())
+        self.position_m = self._track_position(self._status())
+        return self.position_m
 
     def _track_position(self, status: Status) -> tuple[float, float]:
         return self.track.from_machine(status.mpos_mm[0] / 1000.0, status.mpos_mm[1] / 1000.0)
@@ -325,13 +279,6 @@ class GrblTrack:
                     continue
                 return status
 
-    def move_timeout_s(self, length_mm: float, speed_mm_min: float) -> float:
-        """The longest a straight move may take [s]: its planned time (cruise plus ramps), with margin."""
-        accel = min(self._setting("$120", DEFAULT_ACCEL_MM_S2), self._setting("$121", DEFAULT_ACCEL_MM_S2))
-        speed = speed_mm_min / 60.0  # [mm/s]
-        planned = length_mm / speed + 2 * speed / max(accel, 1e-6)
-        return MOVE_MARGIN * planned + MOVE_SLACK_S
-
     def hold(self) -> None:
         """Feed hold: stop the motion now (``!``); errors while stopping are ignored."""
         try:
@@ -340,50 +287,74 @@ class GrblTrack:
         except OSError:
             pass
 
+    def _notice(self, message: str) -> None:
+        if self.on_notice is not None:
+            self.on_notice(message)
+
+    def _note_override(self, status: Status) -> None:
+        """Report a changed feed override (``Ov:``): the move goes on, slower or faster."""
+        if status.feed_override is not None and status.feed_override != self.feed_override_pct:
+            self.feed_override_pct = status.feed_override
+            self._notice(f"grbl's feed override is now {status.feed_override} %: the track moves "
+                         f"at {status.feed_override} % of the scan speed")
+
+    def require_speed(self, speed_mm_min: float, where: str = "setpoint") -> None:
+        """Refuse a speed grbl cannot fly: slower than ``[track] min_speed_mm_min`` or not finite."""
+        low = self.track.min_speed_mm_min
+        if not (math.isfinite(speed_mm_min) and speed_mm_min >= low):
+            raise TrackError(f"{where}: speed {speed_mm_min:g} mm/min is below the slowest the track "
+                             f"flies, track.min_speed_mm_min = {low:g} mm/min")
+
     def move_to(self, x: float, y: float, speed_mm_min: float,
                 on_feedback: Callable[[float, float, float], None]) -> None:
         """Move in a straight line to (x, y) [m], reporting (t, x, y) rows until Idle there.
 
-        The wait is bounded by :meth:`move_timeout_s`; Hold and Door are waited
-        out within it (an operator may resume with ``~``), Check, Sleep and
-        Alarm end the move at once.
+        A move takes as long as it takes: it is given up only when its
+        position stops changing for ``[track] stall_s`` while grbl is not held
+        (or when grbl stops answering). Hold and Door are waited out for up to
+        ``[track] hold_max_s``, with :attr:`on_notice` told once; Check, Sleep
+        and Alarm end the move at once.
 
         Raises:
-            TrackError: the setpoint is out of bounds (nothing is sent).
-            GrblError: grbl reported an error or alarm, stopped answering, or the
-                move did not arrive in time (a feed hold has been sent).
+            TrackError: the setpoint or the carriage is out of bounds, or the
+                speed is too slow (nothing is sent).
+            GrblError: grbl reported an error or alarm, stopped answering, made
+                no progress, or stayed held too long (a feed hold has been sent).
         """
         self.track.require(x, y)
+        self.require_speed(speed_mm_min)
         try:
-            length_mm = 1000.0 * math.hypot(x - self.position_m[0], y - self.position_m[1])
-            deadline = time.monotonic() + self.move_timeout_s(length_mm, speed_mm_min)
+            start = self._track_position(self._status())
+            self.position_m = start
+            if not self.track.contains(*start, tol=START_TOLERANCE_M):
+                raise TrackError(
+                    f"the carriage is at ({start[0]:.4f}, {start[1]:.4f}) m, outside the track "
+                    f"bounds x [{self.track.x[0]:g}, {self.track.x[1]:g}], y [{self.track.y[0]:g}, "
+                    f"{self.track.y[1]:g}] m: jog it inside (or fix track.machine_origin) before "
+                    f"scanning; nothing was moved")
             mx, my = self.track.to_machine(x, y)
             # G53: the setpoint in machine coordinates, the frame of MPos, so a work offset (G54,
             # G92) on the board changes nothing; track.machine_origin maps it (docs/hardware.md)
             self.command(f"G53 G1 X{mx * 1000:.3f} Y{my * 1000:.3f} F{speed_mm_min:.1f}")
-            period = 1.0 / self.poll_hz
-            while True:
-                t = self.clock()
-                status = self._status()
-                px, py = self._track_position(status)
-                self.position_m = (px, py)
-                on_feedback(t, px, py)
-                state = status.state.split(":")[0]
-                if state == "Idle" and abs(px - x) <= ARRIVAL_TOLERANCE_M and \
-                        abs(py - y) <= ARRIVAL_TOLERANCE_M:
-                    return
-                if state in ("Alarm", "Check", "Sleep"):
-                    raise GrblError(f"grbl: the move to ({x:.3f}, {y:.3f}) m stopped in state "
-                                    f"{status.state}: {STATE_HELP[state]}")
-                if time.monotonic() > deadline:
-                    raise GrblError(
-                        f"grbl: the move to ({x:.3f}, {y:.3f}) m did not arrive within "
-                        f"{self.move_timeout_s(length_mm, speed_mm_min):.1f} s (state {status.state} "
-                        f"at ({px:.3f}, {py:.3f}) m; {STATE_HELP.get(state, 'check the track')})")
-                time.sleep(max(0.0, period - (self.clock() - t)))
+            self._follow(x, y, on_feedback)
         except TrackError:
             self.hold()
             raise
+
+    def _follow(self, x: float, y: float, on_feedback: Callable[[float, float, float], None]) -> None:
+        """Poll a move until Idle at (x, y) [m], each report judged by a :class:`MoveWatch`."""
+        period = 1.0 / self.poll_hz
+        watch = MoveWatch(self.track, (x, y), self._notice)
+        while True:
+            t = self.clock()
+            status = self._status()
+            px, py = self._track_position(status)
+            self.position_m = (px, py)
+            on_feedback(t, px, py)
+            self._note_override(status)
+            if watch.arrived(status, (px, py), time.monotonic()):
+                return
+            time.sleep(max(0.0, period - (self.clock() - t)))
 
     def close(self) -> None:
         """Close the port."""

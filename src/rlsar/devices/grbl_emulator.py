@@ -4,14 +4,15 @@ It answers as the grbl 1.1h firmware does (checked against the firmware's own
 sources compiled for this computer, docs/hardware.md): the greeting after a
 soft reset (Ctrl-X), ``$$`` and ``$N=V``, ``$I``, ``$#``, ``ok`` when a line is
 accepted, ``error:N`` for a bad one, status reports for ``?`` while the
-carriage moves at the commanded feed, feed hold (``!``), resume (``~``).
+carriage moves at the commanded feed, feed hold (``!``), resume (``~``), the
+feed override bytes (0x90-0x94, reported now and then as ``Ov:``).
 Like the firmware, a ``G1`` target is a work coordinate (machine = target +
 G54 + G92) and ``G53 G1`` a machine one; ``$10`` picks MPos or WPos reports,
 ``$13=1`` reports inches, ``$22=1`` starts locked in Alarm until ``$H`` (which
 homes to machine 0, so the travel is −``$130``…0) or ``$X``, ``$20=1`` raises
 ``ALARM:2`` for a target beyond the travel, ``$C`` is check mode, ``$SLP``
 sleeps until a reset (which wakes in Alarm). Tests can open the safety door,
-silence the board, or trigger ``ALARM:1`` mid-move. Use :attr:`port_url` as
+silence the board, jam it (Run with no steps), or trigger ``ALARM:1`` mid-move. Use :attr:`port_url` as
 the driver's URL.
 
     python -m rlsar.devices.grbl_emulator     # prints its serial:// URL and runs
@@ -66,6 +67,9 @@ class GrblEmulator:
         self.moves: list[tuple[float, float, float]] = []  # machine (x, y) [mm] and feed [mm/min]
         self.lines: list[str] = []
         self.silent = False  # a board that stopped answering: bytes go in, nothing comes out
+        self.jammed = False  # steps stop coming while grbl still says Run (a stalled planner)
+        self.feed_override = 100  # [%] set by the realtime bytes 0x90-0x94, reported as Ov:
+        self._override_changed = False
         self._queue: list[tuple[float, float, float]] = []
         self._segment: tuple[list[float], list[float], float, float] | None = None
         self._alarm = self.settings["$22"] == "1"  # power-up with homing on: locked until $H or $X
@@ -160,12 +164,22 @@ class GrblEmulator:
                         self._hold = False
                         if self._state.startswith("Hold"):
                             self._state = "Run"
+                elif 0x90 <= byte <= 0x94:
+                    self._override(byte)
                 elif ch in (b"\n", b"\r"):
                     line, buf = buf.decode("ascii", "replace").strip(), b""
                     if line:
                         self._line(line)
                 else:
                     buf += ch
+
+    def _override(self, byte: int) -> None:
+        """The feed override bytes: 0x90 100 %, 0x91/0x92 ±10 %, 0x93/0x94 ±1 %, kept in 10-200 %."""
+        step = {0x91: 10, 0x92: -10, 0x93: 1, 0x94: -1}.get(byte)
+        with self._lock:
+            value = 100 if step is None else self.feed_override + step
+            self.feed_override = max(10, min(200, value))
+            self._override_changed = True
 
     def _raise_alarm(self, code: int) -> None:
         self._alarm = True
@@ -295,7 +309,7 @@ class GrblEmulator:
         return -tx - 1e-6 <= x <= 1e-6 and -ty - 1e-6 <= y <= 1e-6
 
     def _advance(self, dt: float) -> None:
-        if self._hold or self._door or self._alarm or self._state == "Sleep":
+        if self._hold or self._door or self._alarm or self._state == "Sleep" or self.jammed:
             return
         while dt > 0:
             if self._segment is None:
@@ -310,6 +324,7 @@ class GrblEmulator:
                 self._done = 0.0
                 self._state = "Run"
             start, end, speed, length = self._segment
+            speed *= self.feed_override / 100.0
             step = min(dt * speed, length - self._done)
             self._done += step
             dt -= step / speed if speed > 0 else dt
@@ -324,7 +339,9 @@ class GrblEmulator:
         with self._lock:
             x, y, z = self.pos
             state = "Check" if self._check_mode else self._state
-            feed = self._segment[2] * 60 if self._segment else 0.0
+            feed = self._segment[2] * 60 * self.feed_override / 100 if self._segment else 0.0
+            override = self._override_changed or self._reports % 10 == 5
+            self._override_changed = False
         self._reports += 1
         wco = self.wco
         scale = MM_PER_INCH if self.settings["$13"] == "1" else 1.0
@@ -334,8 +351,9 @@ class GrblEmulator:
             name, p = "WPos", (x - wco[0], y - wco[1], z - wco[2])
         else:
             name, p = "MPos", (x, y, z)
+        ov_field = f"|Ov:{self.feed_override},100,100" if override else ""
         return (f"<{state}|{name}:{p[0] / scale:.3f},{p[1] / scale:.3f},{p[2] / scale:.3f}"
-                f"|FS:{feed:.0f},0{wco_field}>")
+                f"|FS:{feed:.0f},0{wco_field}{ov_field}>")
 
 
 def main() -> None:  # pragma: no cover - manual use

@@ -45,6 +45,7 @@ STATE_HELP = {  # what to do about a state in which grbl will not scan
     "Run": "the board was still moving",
     "Jog": "the board was jogging",
     "Home": "the board was homing",
+    "Idle": "grbl stopped short of the setpoint: check the track and the G-code it was sent",
 }
 
 
@@ -62,10 +63,15 @@ class GarbledStatus(GrblError):
 
 @dataclass(frozen=True)
 class Status:
-    """One parsed status report: state and machine position [mm]."""
+    """One parsed status report: state, machine position [mm], feed override [%] when sent.
+
+    grbl 1.1 sends ``Ov:feed,rapid,spindle`` only now and then (every 10-20
+    reports, and at once after a change), so ``feed_override`` is often None.
+    """
 
     state: str
     mpos_mm: tuple[float, float, float]
+    feed_override: int | None = None
 
 
 _STATUS = re.compile(r"^<([^|>]+)\|(.*)>$")
@@ -90,9 +96,12 @@ def parse_status(line: str, wco_mm: tuple[float, float, float] | None) -> tuple[
             pos = tuple(w + o for w, o in zip(_xyz(fields["WPos"]), offset, strict=True))  # WPos+WCO
         else:
             raise GarbledStatus(f"grbl: status report without a position: {line!r}")
+        feed = int(fields["Ov"].split(",")[0]) if "Ov" in fields else None
     except ValueError:
         raise GarbledStatus(f"grbl: garbled status report: {line!r}") from None
-    return Status(m.group(1).split(":")[0], pos), wco_mm  # type: ignore[arg-type]
+    if feed is not None and not 1 <= feed <= 255:
+        raise GarbledStatus(f"grbl: garbled feed override in {line!r}")
+    return Status(m.group(1).split(":")[0], pos, feed), wco_mm  # type: ignore[arg-type]
 
 
 def _xyz(text: str) -> tuple[float, float, float]:

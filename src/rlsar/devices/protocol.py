@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
+from rlsar.config.track import GRBL_MIN_FEED_MM_MIN
 from rlsar.records import Move
 from rlsar.records.files import is_finite_number
 from rlsar.records.trajectory import DEFAULT_SPEED_MM_MIN
@@ -106,7 +107,10 @@ def _coordinate(value: Any, key: str, where: str, span: tuple[float, float] | No
 
 
 def parse_trajectory(value: Any, bounds: dict[str, Any]) -> list[Move]:
-    """The moves of a ``scan`` request, each checked (eq. 3.1); ``bounds``: the track's x, y spans.
+    """The moves of a ``scan`` request, each checked (eq. 3.1).
+
+    ``bounds``: the track's x, y spans and its ``min_speed_mm_min`` (grbl's
+    1 mm/min when absent).
 
     Raises:
         ProtocolError: naming the first bad move and key.
@@ -116,6 +120,7 @@ def parse_trajectory(value: Any, bounds: dict[str, Any]) -> list[Move]:
     if len(value) > MAX_MOVES:
         raise ProtocolError(f"trajectory of {len(value)} moves is over {MAX_MOVES}")
     spans = {k: tuple(bounds[k]) if k in bounds else None for k in ("x", "y")}
+    low = float(bounds.get("min_speed_mm_min", GRBL_MIN_FEED_MM_MIN))
     moves = []
     for i, item in enumerate(value):
         where = f"move {i + 1}"
@@ -124,9 +129,9 @@ def parse_trajectory(value: Any, bounds: dict[str, Any]) -> list[Move]:
         x = _coordinate(item.get("x"), "x", where, spans["x"])
         y = _coordinate(item.get("y"), "y", where, spans["y"])
         speed = item.get("speed_mm_min", DEFAULT_SPEED_MM_MIN)
-        if not is_finite_number(speed) or not 0 < float(speed) <= MAX_SPEED_MM_MIN:
-            raise ProtocolError(f"{where}: speed_mm_min must be in (0, {MAX_SPEED_MM_MIN:g}], "
-                                f"got {speed!r}")
+        if not is_finite_number(speed) or not low <= float(speed) <= MAX_SPEED_MM_MIN:
+            raise ProtocolError(f"{where}: speed_mm_min must be in [{low:g}, {MAX_SPEED_MM_MIN:g}] "
+                                f"mm/min (track.min_speed_mm_min = {low:g}), got {speed!r}")
         read = item.get("read", True)
         if not isinstance(read, bool):
             raise ProtocolError(f"{where}: read must be true or false, got {read!r}")

@@ -78,6 +78,7 @@ class HardwareScanner:
             self._fb_rows, self._read_parts = fb_rows, read_parts
         for i, m in enumerate(trajectory):  # refuse the whole trajectory before moving at all
             self.track.track.require(m.x, m.y, f"move {i + 1}")
+            self.track.require_speed(m.speed_mm_min, f"move {i + 1}")
         reading = threading.Event()
         out = LogAppender(self.record) if self.record is not None else None
         observe = self.reader.observe if isinstance(self.reader, PositionFedReader) else None
