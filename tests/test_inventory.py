@@ -237,3 +237,44 @@ def test_a_read_only_inventory_can_be_listed_shown_and_exported(read_only_folder
 def test_listing_a_missing_inventory_is_one_line_and_creates_nothing(tmp_path, capsys):
     db = tmp_path / "nowhere" / "inv.sqlite"
     assert main(["inventory", "list", "--db", str(db)]) == 2
+
+
+def _make_read_only(path):
+    """Make a file unwritable, even for root (the immutable attribute); False where neither works."""
+    import os
+
+    path.chmod(0o444)
+    if os.geteuid() == 0:
+        made = subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode == 0
+        return made and not os.access(path, os.W_OK) or _unwritable(path)
+    return True
+
+
+def _unwritable(path):
+    try:
+        with open(path, "ab"):
+            return False
+    except OSError:
+        return True
+
+
+def test_a_read_only_inventory_says_read_only_not_busy(tmp_path):
+    target = tmp_path / "inv.sqlite"
+    Inventory(target).close()
+    if not _make_read_only(target):
+        pytest.skip("cannot make a file read-only here (root without chattr)")
+    try:
+        with pytest.raises(InputDataError, match=r"inv.sqlite: the inventory cannot be written here: "
+                                                 r"the file or its folder is read-only .*--no-db"):
+            inv = Inventory(target)
+            inv.start_run("simulate")
+    finally:
+        subprocess.run(["chattr", "-i", str(target)], capture_output=True)
+        target.chmod(0o644)
+
+
+def test_an_inventory_whose_folder_cannot_be_made_is_one_line(tmp_path):
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(InputDataError, match=r"cannot make the inventory's folder \(a file of that "
+                                             r"name is in the way\)"):
+        Inventory(tmp_path / "a-file" / "inv.sqlite")

@@ -118,6 +118,14 @@ def test_bad_furniture_is_named(furniture, message):
          "tag 2: epc A appears twice"),
         ({"tags": [{"epc": "A", "x": "a", "y": 1, "z": 1}]}, "tag 1: x must be"),
         ({"tags": [], "track": {"x": [3, 0]}}, "track.x"),
+        ({"tags": [{"epc": "A", "x": 1e300, "y": 1, "z": 1}]},
+         r"tag 1: x = 1e\+300 m is beyond ±10000 m"),
+        ({"tags": [{"epc": "A", "x": 10**400, "y": 1, "z": 1}]},
+         "tag 1: x must be a finite number, got an integer of about 401 digits$"),
+        ({"tags": [], "region": {"x": [0, 1e300]}}, r"region: x = 1e\+300 m is beyond"),
+        ({"tags": [], "track": {"antenna_z": 1e300}}, "track: antenna_z = 1e.300 m is beyond"),
+        ({"tags": [], "furniture": [{"x": [0, 1e300], "y": [0, 1], "z": [0, 1]}]},
+         "furniture 1: x = 1e.300 m is beyond"),
     ],
 )
 def test_bad_scene(data, needle):
@@ -129,3 +137,21 @@ def test_bad_trajectory(tmp_path):
     p = _write(tmp_path, '[{"x": 1, "y": 1}, {"x": 1, "y": 1, "speed_mm_min": -3}]', "t.json")
     with pytest.raises(InputDataError, match="move 2: speed_mm_min must be positive"):
         read_trajectory(p)
+
+
+def test_a_scene_file_with_an_unreadable_number_is_one_line(tmp_path):
+    """Python refuses to read an integer of over 4,300 digits (a ValueError, not a JSON error)."""
+    path = tmp_path / "s.json"
+    path.write_text('{"tags": [{"epc": "A", "x": 1, "y": 1, "z": ' + "9" * 5000 + "}]}")
+    with pytest.raises(InputDataError, match=r"s.json: not a usable scene file \(a number too long"):
+        read_scene(path)
+
+
+def test_a_scene_whose_region_is_too_big_for_the_budget_is_named_by_its_file():
+    from rlsar.config import Settings
+    from rlsar.sim.scene import settings_for_scene
+
+    scene = scene_from_dict({"tags": [], "region": {"x": [0, 9000], "y": [0, 9000]}}, "big.json")
+    with pytest.raises(InputDataError, match=r"^big.json: with this scene's track and region, grid"
+                                             r".dx, dy, dz over the region: 72,901,620,009 voxels"):
+        settings_for_scene(Settings(), scene)

@@ -27,3 +27,15 @@ class ReaderError(RlsarError):
 
 class LinkError(RlsarError):
     """The edge-to-server link failed or timed out."""
+
+
+QUOTE_CHARS = 60  # a value quoted in a message is cut to this many characters
+
+
+def shown(value: object) -> str:
+    """``value`` as a one-line message quotes it: a huge integer by its length, long text cut short."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**15:
+        digits = int(abs(value).bit_length() * 0.30103) + 1  # no str(): it refuses 4,300+ digits
+        return f"an integer of about {digits} digits"
+    text = repr(value)
+    return text if len(text) <= QUOTE_CHARS else f"{text[:QUOTE_CHARS - 3]}..."

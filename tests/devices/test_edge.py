@@ -6,7 +6,8 @@ import time
 
 import pytest
 
-from rlsar.devices.edge import EdgeAgent, EdgeScanner, make_keys
+from rlsar.devices.edge import EdgeAgent, EdgeScanner
+from rlsar.devices.edge_keys import make_keys
 from rlsar.errors import LinkError
 from rlsar.records import Scene, SceneTag, read_reads, write_scene
 
@@ -173,6 +174,31 @@ def test_keys_are_owner_only_and_never_overwritten_without_force(tmp_path):
     assert (keys / "server.key_secret").read_bytes() == before
     forced = subprocess.run(_cli("keys", str(keys), "--force"), capture_output=True, text=True)
     assert forced.returncode == 0 and (keys / "server.key_secret").read_bytes() != before
+
+
+def test_keys_refuse_a_file_and_an_unwritable_parent_in_one_line(tmp_path):
+    (tmp_path / "a-file").write_text("")
+    onto_a_file = subprocess.run(_cli("keys", str(tmp_path / "a-file")), capture_output=True, text=True)
+    _one_line_error(onto_a_file, "a-file: is a file, not a folder")
+    under_a_file = subprocess.run(_cli("keys", str(tmp_path / "a-file" / "keys")), capture_output=True,
+                                  text=True)
+    _one_line_error(under_a_file, "cannot write the keys there (Not a directory)")
+
+
+def test_keys_say_so_when_they_tighten_an_existing_folder(tmp_path):
+    import stat
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o755)
+    made = subprocess.run(_cli("keys", str(shared)), capture_output=True, text=True)
+    assert made.returncode == 0, made.stderr
+    assert f"rlsar: {shared}: mode 755 changed to 700 (it holds secret keys)" in made.stderr
+    assert stat.S_IMODE(shared.stat().st_mode) == 0o700
+    private = tmp_path / "private"
+    private.mkdir(mode=0o700)
+    quiet = subprocess.run(_cli("keys", str(private)), capture_output=True, text=True)
+    assert quiet.returncode == 0 and "mode" not in quiet.stderr
 
 
 def test_a_missing_key_folder_is_one_line_for_edge_and_run(tmp_path):

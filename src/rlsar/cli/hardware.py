@@ -185,9 +185,11 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
 @click.option("--force", is_flag=True, help="replace keys that exist already")
 def keys(directory: Path, force: bool) -> None:
     """Create CurveZMQ keys for an edge and its server in DIRECTORY (secrets owner-only)."""
-    from rlsar.devices.edge import make_keys
+    from rlsar.devices.edge_keys import make_keys
 
     made = make_keys(directory, force=force)
+    if "tightened" in made:
+        click.echo(f"rlsar: {made['tightened']}", err=True)
     click.echo(f"edge (server) secret: {made['server']}  — keep on the edge, with authorized/")
     click.echo(f"client secret: {made['client']} and server.key — copy to the server")
 

@@ -24,6 +24,11 @@ FEEDBACK_BYTES = 48  # [B] one simulated position report with its temporaries
 MIB = 2**20
 
 
+def _count(n: float) -> str:
+    """A count as a message gives it: digits grouped, or 1.2e+20 where digits would not help."""
+    return f"{n:,.0f}" if n < 1e15 else f"{n:.2g}"
+
+
 def _levels(lo: float, hi: float, step: float) -> float:
     return math.floor((hi - lo) / step + 1e-9) + 1
 
@@ -33,7 +38,7 @@ def memory_needs(settings: Settings) -> dict[str, float]:
     g, r, sar, sim, track = (settings.grid, settings.region, settings.sar, settings.sim,
                              settings.track)
     voxels = _levels(*r.x, g.dx) * _levels(*r.y, g.dy) * _levels(*r.z, g.dz)
-    needs = {f"grid.dx, dy, dz: {voxels:,.0f} voxels": voxels * (POINT_BYTES
+    needs = {f"grid.dx, dy, dz over the region: {_count(voxels)} voxels": voxels * (POINT_BYTES
                                                              + BUDGET_TAGS * TAG_VOXEL_BYTES)}
     if sar.refine:
         needs["sar.refine_factor"] = (2 * sar.refine_factor + 1) ** 3 * (POINT_BYTES + 16)
@@ -41,7 +46,7 @@ def memory_needs(settings: Settings) -> dict[str, float]:
     longest_scan_m = max(2 * (width + depth), math.hypot(width, depth))  # τ_init or a diagonal
     scan_s = longest_scan_m / (track.speed_mm_min / 60_000.0)
     scan = (f"track.speed_mm_min and sim.read_rate_hz: one simulated {longest_scan_m:.1f} m scan "
-            f"at {track.speed_mm_min:g} mm/min lasts {scan_s:,.0f} s at {sim.read_rate_hz:g} reads/s")
+            f"at {track.speed_mm_min:g} mm/min lasts {_count(scan_s)} s at {sim.read_rate_hz:g} reads/s")
     needs[scan] = scan_s * (sim.read_rate_hz * READ_BYTES + sim.feedback_hz * FEEDBACK_BYTES)
     return needs
 
@@ -58,6 +63,6 @@ def check_memory(settings: Settings) -> None:
     if sum(needs.values()) > budget:
         total = sum(needs.values()) / MIB
         raise ConfigError(
-            f"{key}: this configuration would need about {total:,.0f} MiB "
-            f"({worst / MIB:,.0f} MiB here), more than sar.max_memory_mb = "
+            f"{key}: this configuration would need about {_count(total)} MiB "
+            f"({_count(worst / MIB)} MiB here), more than sar.max_memory_mb = "
             f"{settings.sar.max_memory_mb:,.0f}; use a coarser value or raise the budget")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from rlsar.errors import ConfigError
+from rlsar.limits import MAX_COORDINATE_M
 
 Span = tuple[float, float]
 
@@ -24,3 +25,11 @@ def _increasing(name: str, span: Span) -> None:
 def _choice(name: str, value: str, options: tuple[str, ...]) -> None:
     if value not in options:
         raise ConfigError(f"{name}: must be one of {', '.join(options)}, got {value!r}")
+
+
+def _coordinate(name: str, *values: float) -> None:
+    """Refuse a position, bound or height no store can have (beyond ±MAX_COORDINATE_M)."""
+    for value in values:
+        if not abs(value) <= MAX_COORDINATE_M:
+            raise ConfigError(f"{name}: {value:g} m is beyond ±{MAX_COORDINATE_M:g} m; positions "
+                              f"and bounds are metres on the store floor")

@@ -10,7 +10,8 @@ from typing import Any, get_type_hints
 
 from rlsar.config.checks import Span
 from rlsar.config.sections import Settings, SimConfig
-from rlsar.errors import ConfigError
+from rlsar.errors import ConfigError, shown
+from rlsar.limits import MAX_SETTING
 
 PACKAGED_CONFIGS = ("calibrated", "realistic")  # data/NAME.toml, given by name instead of a path
 
@@ -43,6 +44,9 @@ def load_settings(path: str | Path | None = None) -> Settings:
         raise ConfigError(f"{path}: cannot read configuration ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML ({exc})") from None
+    except (ValueError, RecursionError):  # an integer of 4,300+ digits, arrays nested too deep
+        raise ConfigError(f"{path}: not a usable configuration (a number too long to read or "
+                          f"arrays nested too deep)") from None
     try:
         return settings_from_dict(table)
     except ConfigError as exc:
@@ -91,36 +95,44 @@ def _section_from_dict(section: str, cls: type, values: dict[str, Any]) -> Any:
 def _coerce(name: str, hint: Any, value: Any) -> Any:
     if hint is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{name}: expected true or false, got {value!r}")
+            raise ConfigError(f"{name}: expected true or false, got {shown(value)}")
         return value
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{name}: expected an integer, got {value!r}")
+            raise ConfigError(f"{name}: expected an integer, got {shown(value)}")
+        _in_range(name, value)
         return value
     if hint is float:
         return _number(name, value)
     if hint is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{name}: expected a string, got {value!r}")
+            raise ConfigError(f"{name}: expected a string, got {shown(value)}")
         return value
     if hint == tuple[str, ...]:
         if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise ConfigError(f"{name}: expected a list of strings, got {value!r}")
+            raise ConfigError(f"{name}: expected a list of strings, got {shown(value)}")
         return tuple(value)
     if hint == tuple[float, ...]:
         if not isinstance(value, list):
-            raise ConfigError(f"{name}: expected a list of numbers, got {value!r}")
+            raise ConfigError(f"{name}: expected a list of numbers, got {shown(value)}")
         return tuple(_number(name, v) for v in value)
     if hint == Span:
         if not isinstance(value, list) or len(value) != 2:
-            raise ConfigError(f"{name}: expected [low, high], got {value!r}")
+            raise ConfigError(f"{name}: expected [low, high], got {shown(value)}")
         return (_number(name, value[0]), _number(name, value[1]))
     raise ConfigError(f"{name}: unsupported setting type")  # pragma: no cover
 
 
 def _number(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{name}: expected a number, got {value!r}")
+        raise ConfigError(f"{name}: expected a number, got {shown(value)}")
+    _in_range(name, value)
     if not math.isfinite(value):
-        raise ConfigError(f"{name}: must be finite, got {value!r}")
+        raise ConfigError(f"{name}: must be finite, got {shown(value)}")
     return float(value)
+
+
+def _in_range(name: str, value: int | float) -> None:
+    """Refuse a number beyond :data:`~rlsar.limits.MAX_SETTING` (a 400-digit integer, 1e300)."""
+    if (isinstance(value, int) or math.isfinite(value)) and not abs(value) <= MAX_SETTING:
+        raise ConfigError(f"{name}: {shown(value)} is out of range (at most {MAX_SETTING:g} in size)")

@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from rlsar.config.checks import _choice, _positive, _span
+from rlsar.config.checks import _choice, _coordinate, _positive, _span
 from rlsar.config.track import Span, TrackConfig
 from rlsar.config.training import TrainConfig
 from rlsar.errors import ConfigError
@@ -27,6 +27,9 @@ class RegionConfig:
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
+        for key in ("x", "y", "z"):
+            _coordinate(f"region.{key}", *getattr(self, key))
+        _coordinate("region.floor_z", self.floor_z)
         if not self.floor_z <= self.z[0]:
             raise ConfigError(f"region.floor_z: {self.floor_z} m is above the bottom of the region "
                               f"(region.z from {self.z[0]} m); tags stand on or above the floor")
@@ -317,6 +320,11 @@ class Settings:
         """Raise ConfigError, naming the key, if a value is out of range or too costly."""
         for f in dataclasses.fields(self):
             getattr(self, f.name).check()
+        for key, axis in (("dx", "x"), ("dy", "y"), ("dz", "z")):
+            step, (lo, hi) = getattr(self.grid, key), getattr(self.region, axis)
+            if hi > lo and step > hi - lo:  # a flat z (a floor) takes any step
+                raise ConfigError(f"grid.{key}: {step:g} m is wider than the region's {axis} span "
+                                  f"({hi - lo:g} m): the hologram would have one voxel across it")
         if not self.track.antenna_z > self.region.z[1]:
             raise ConfigError(
                 f"track.antenna_z: {self.track.antenna_z} m is not above the top of the region "

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rlsar.config.checks import Span, _increasing, _positive, _span
+from rlsar.config.checks import Span, _coordinate, _increasing, _positive, _span
 from rlsar.errors import ConfigError, TrackError
 
 BOUND_TOLERANCE_M = 1e-9  # [m] rounding allowance at the track ends
@@ -27,6 +27,9 @@ class TrackConfig:
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
+        for key in ("x", "y", "machine_origin"):
+            _coordinate(f"track.{key}", *getattr(self, key))
+        _coordinate("track.antenna_z", self.antenna_z)
         _increasing("track.x", self.x)
         _increasing("track.y", self.y)
         if not self.min_speed_mm_min >= GRBL_MIN_FEED_MM_MIN:

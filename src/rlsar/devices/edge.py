@@ -20,7 +20,6 @@ message names authentication as a likely cause.
 from __future__ import annotations
 
 import json
-import os
 import queue
 import threading
 import time
@@ -31,6 +30,7 @@ from urllib.parse import urlparse
 
 import numpy as np
 
+from rlsar.devices.edge_keys import load_key
 from rlsar.devices.protocol import (
     MAX_SOCKET_BYTES,
     PROTOCOL_VERSION,
@@ -60,53 +60,6 @@ def _zmq() -> Any:
 def is_loopback(endpoint: str) -> bool:
     """Whether a ``tcp://host:port`` endpoint is on the loopback interface."""
     return is_loopback_host(urlparse(endpoint).hostname or "")
-
-
-KEY_FILES = ("server.key", "server.key_secret", "client.key", "client.key_secret")
-SECRET_MODE = 0o600  # secret keys: owner read and write only
-FOLDER_MODE = 0o700  # the key folder: owner only
-
-
-def make_keys(directory: str | Path, *, force: bool = False) -> dict[str, Path]:
-    """Create CurveZMQ key pairs for the edge (``server``) and one client, and authorise it.
-
-    Layout: ``server.key``/``server.key_secret``, ``client.key``/``client.key_secret``,
-    and ``authorized/client.key`` (the public keys the edge accepts). The folder
-    is made owner-only and the secret keys readable by their owner alone;
-    existing keys are replaced only with ``force``.
-
-    Raises:
-        ConfigError: keys exist already and ``force`` is not set.
-    """
-    import zmq.auth
-
-    directory = Path(directory)
-    existing = [name for name in KEY_FILES if (directory / name).exists()]
-    if existing and not force:
-        raise ConfigError(f"{directory}: holds keys already ({', '.join(existing)}); "
-                          "rlsar keys --force replaces them")
-    directory.mkdir(parents=True, exist_ok=True)
-    os.chmod(directory, FOLDER_MODE)
-    server_pub, server_sec = zmq.auth.create_certificates(directory, "server")
-    client_pub, client_sec = zmq.auth.create_certificates(directory, "client")
-    for secret in (server_sec, client_sec):
-        os.chmod(secret, SECRET_MODE)
-    authorized = directory / "authorized"
-    authorized.mkdir(exist_ok=True)
-    (authorized / "client.key").write_text(Path(client_pub).read_text())
-    return {"server": Path(server_sec), "client": Path(client_sec), "authorized": authorized}
-
-
-def load_key(path: Path) -> tuple[bytes, bytes | None]:
-    """A CurveZMQ key file's (public, secret) keys; a missing or bad file is one ConfigError."""
-    import zmq.auth
-
-    if not path.is_file():
-        raise ConfigError(f"{path}: CurveZMQ key not found; make keys with rlsar keys {path.parent}")
-    try:
-        return zmq.auth.load_certificate(path)
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path}: CurveZMQ key unreadable ({exc})") from None
 
 
 def _reads_to_json(reads: Reads) -> dict[str, list]:

@@ -63,7 +63,13 @@ class SqliteEngine:
         if readonly:
             self.db = self._open_readonly()
             return
-        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            why = ("a file of that name is in the way" if isinstance(exc, FileExistsError)
+                   else exc.strerror)
+            raise InputDataError(f"{path}: cannot make the inventory's folder ({why}); "
+                                 f"give --db a file you may write, or --no-db") from None
         try:
             self.db = sqlite3.connect(path, timeout=LOCK_WAIT_S, isolation_level=None,
                                       check_same_thread=False)
@@ -99,7 +105,11 @@ class SqliteEngine:
         raise AssertionError("unreachable")  # pragma: no cover
 
     def locked(self, exc: Exception) -> str:
-        """The one line for a lock held past ``LOCK_WAIT_S`` (or a file that cannot be written)."""
+        """The one line for a write that failed: a read-only file or folder, or a lock held too long."""
+        code = getattr(exc, "sqlite_errorname", "")
+        if code.startswith(("SQLITE_READONLY", "SQLITE_CANTOPEN", "SQLITE_PERM", "SQLITE_IOERR")):
+            return (f"{self.where}: the inventory cannot be written here: the file or its folder "
+                    f"is read-only ({exc}); give --db a file you may write, or --no-db")
         return f"{self.where}: the inventory stayed busy for {LOCK_WAIT_S:.0f} s ({exc})"
 
     @contextmanager

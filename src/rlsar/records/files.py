@@ -12,7 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from rlsar.errors import InputDataError
+from rlsar.errors import InputDataError, shown
 
 
 def _current_umask() -> int:
@@ -66,6 +66,9 @@ def load_json(path: Path, what: str) -> Any:
         raise InputDataError(f"{path}: cannot read {what} ({exc.strerror})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputDataError(f"{path}: not valid JSON ({exc})") from None
+    except (ValueError, RecursionError):  # an integer of 4,300+ digits, arrays nested too deep
+        raise InputDataError(f"{path}: not a usable {what} file (a number too long to read or "
+                             f"lists nested too deep)") from None
 
 
 def is_finite_number(value: Any) -> bool:
@@ -85,8 +88,16 @@ def finite_or_none(value: float, digits: int | None = None) -> float | None:
     return float(value) if digits is None else round(float(value), digits)
 
 
-def finite_number(path: Path, where: str, key: str, value: Any) -> float:
-    """``value`` as a float, or an :class:`InputDataError` naming file, place and key."""
+def finite_number(path: Path, where: str, key: str, value: Any,
+                  max_abs_m: float | None = None) -> float:
+    """``value`` as a float, or an :class:`InputDataError` naming file, place and key.
+
+    ``max_abs_m``: for a coordinate, the largest magnitude that makes sense
+    (:data:`rlsar.limits.MAX_COORDINATE_M`); beyond it the value is refused too.
+    """
     if not is_finite_number(value):
-        raise InputDataError(f"{path}: {where}: {key} must be a finite number, got {value!r}")
+        raise InputDataError(f"{path}: {where}: {key} must be a finite number, got {shown(value)}")
+    if max_abs_m is not None and abs(float(value)) > max_abs_m:
+        raise InputDataError(f"{path}: {where}: {key} = {float(value):g} m is beyond "
+                             f"±{max_abs_m:g} m")
     return float(value)

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from rlsar.errors import InputDataError
+from rlsar.limits import MAX_COORDINATE_M
 from rlsar.records.files import finite_number, load_json, write_json
 
 Span = tuple[float, float]
@@ -63,6 +64,7 @@ class Scene:
     region: dict[str, Any] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     furniture: tuple[FurnitureBox, ...] = ()
+    source: str = field(default="scene", compare=False)  # the file it came from, for messages
 
     @property
     def epcs(self) -> list[str]:
@@ -83,7 +85,7 @@ def read_scene(path: str | Path) -> Scene:
 def _span(path: Path, where: str, key: str, value: Any) -> Span:
     if not (isinstance(value, list | tuple) and len(value) == 2):
         raise InputDataError(f"{path}: {where}.{key} must be [low, high]")
-    lo, hi = (finite_number(path, where, key, v) for v in value)
+    lo, hi = (finite_number(path, where, key, v, MAX_COORDINATE_M) for v in value)
     if hi < lo:
         raise InputDataError(f"{path}: {where}.{key}: {hi} is below {lo}")
     return lo, hi
@@ -108,8 +110,8 @@ def _tags(path: Path, items: list[Any]) -> tuple[SceneTag, ...]:
         los = item.get("los", True)
         if not isinstance(los, bool):
             raise InputDataError(f"{path}: {where}: los must be true or false, got {los!r}")
-        tags.append(SceneTag(epc.strip(), *(finite_number(path, where, k, item[k]) for k in "xyz"),
-                             los))
+        tags.append(SceneTag(epc.strip(), *(finite_number(path, where, k, item[k], MAX_COORDINATE_M)
+                                            for k in "xyz"), los))
     return tuple(tags)
 
 
@@ -133,7 +135,7 @@ def _furniture(path: Path, items: Any) -> tuple[FurnitureBox, ...]:
         boxes.append(FurnitureBox(
             *(_span(path, where, k, item[k]) for k in "xyz"),
             kind=item.get("kind", ""), name=item.get("name", ""),
-            levels=tuple(finite_number(path, where, "levels", v) for v in levels)))
+            levels=tuple(finite_number(path, where, "levels", v, MAX_COORDINATE_M) for v in levels)))
     return tuple(boxes)
 
 
@@ -155,11 +157,11 @@ def scene_from_dict(data: Any, path: Path | str = "scene") -> Scene:
             if key in value:
                 _span(path, section, key, value[key])
         if "antenna_z" in value:
-            finite_number(path, section, "antenna_z", value["antenna_z"])
+            finite_number(path, section, "antenna_z", value["antenna_z"], MAX_COORDINATE_M)
         bounds[section] = dict(value)
     furniture = _furniture(path, data.get("furniture", []))
     extra = {k: v for k, v in data.items() if k not in ("tags", "track", "region", "furniture")}
-    return Scene(tags, bounds["track"], bounds["region"], extra, furniture)
+    return Scene(tags, bounds["track"], bounds["region"], extra, furniture, source=str(path))
 
 
 def furniture_to_dict(box: FurnitureBox) -> dict[str, Any]:

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from rlsar.config import RegionConfig, Settings, TrackConfig
-from rlsar.errors import InputDataError
+from rlsar.config import Settings
+from rlsar.errors import ConfigError, InputDataError
 from rlsar.records import FurnitureBox, Scene, SceneTag
 from rlsar.sim.radio import Surface
 
@@ -194,19 +194,22 @@ def furniture_surfaces(scene: Scene) -> tuple[Surface, ...]:
 def settings_for_scene(settings: Settings, scene: Scene) -> Settings:
     """Settings whose track and region are the scene's where the scene gives them."""
     track = settings.track
-    if scene.track:
-        track = TrackConfig(
+    if scene.track:  # the scene's bounds and height; the rest (speed, frame, watchdog) as configured
+        track = dataclasses.replace(
+            track,
             x=tuple(scene.track.get("x", track.x)),  # type: ignore[arg-type]
             y=tuple(scene.track.get("y", track.y)),  # type: ignore[arg-type]
             antenna_z=float(scene.track.get("antenna_z", track.antenna_z)),
-            speed_mm_min=track.speed_mm_min,
         )
     region = settings.region
     if scene.region:
-        region = RegionConfig(*(tuple(scene.region.get(k, getattr(region, k)))  # type: ignore[arg-type]
-                                for k in ("x", "y", "z")))
+        region = dataclasses.replace(region, **{k: tuple(scene.region[k])
+                                                for k in ("x", "y", "z") if k in scene.region})
     out = dataclasses.replace(settings, track=track, region=region)
-    out.check()
+    try:
+        out.check()
+    except ConfigError as exc:  # the scene's bounds made the configuration unusable: say so
+        raise InputDataError(f"{scene.source}: with this scene's track and region, {exc}") from None
     return out
 
 
