@@ -47,10 +47,25 @@ class PostgresServer:
         self._run([str(bins / "initdb"), "-D", str(self.data), "-A", "trust", "-U", self.user,
                    "--no-sync", "-E", "UTF8"])
         self._pg_ctl = str(bins / "pg_ctl")
-        self._run([self._pg_ctl, "-D", str(self.data), "-w", "-t", "60", "-l", str(folder / "log"),
-                   "-o", f"-p {self.port} -k {folder} -c listen_addresses=127.0.0.1 -c fsync=off "
-                         f"-c max_connections=200", "start"])
+        self.start()
         self._count = 0
+
+    def start(self) -> None:
+        """Start (or start again, after :meth:`stop`) the server on its port."""
+        self._run([self._pg_ctl, "-D", str(self.data), "-w", "-t", "60", "-l",
+                   str(self.folder / "log"), "-o", f"-p {self.port} -k {self.folder} "
+                   f"-c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200", "start"])
+
+    def require_password(self, role: str, password: str) -> None:
+        """A login role that must give ``password`` (scram-sha-256); every other role stays trusted."""
+        import psycopg
+
+        with psycopg.connect(self.url, autocommit=True) as conn:
+            conn.execute(f"CREATE ROLE \"{role}\" LOGIN PASSWORD '{password}'")
+        hba = self.data / "pg_hba.conf"
+        rule = f"host all {role} 127.0.0.1/32 scram-sha-256\n"
+        self._run(["bash", "-c", f"printf '%s' '{rule}' | cat - {hba} > {hba}.new && mv {hba}.new {hba}"])
+        self._run([self._pg_ctl, "-D", str(self.data), "reload"])
 
     def _run(self, args: list[str]) -> None:
         done = subprocess.run(self._as + args, capture_output=True, text=True, timeout=120)

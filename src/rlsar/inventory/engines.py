@@ -10,8 +10,10 @@ at once on either engine.
 
 from __future__ import annotations
 
+import logging
 import os
 import sqlite3
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,7 +23,8 @@ from urllib.parse import quote, urlsplit, urlunsplit
 from rlsar.errors import InputDataError
 
 LOCK_WAIT_S = 30.0  # [s] a write waits this long for another writer's lock before it gives up
-CONNECT_WAIT_S = 10.0  # [s] a PostgreSQL server that does not answer within this is an error
+CONNECT_WAIT_S = 3.0  # [s] a PostgreSQL server that does not answer within this is an error
+DOWN_RETRY_S = 5.0  # [s] after a lost server, reads fail at once for this long unless it is back
 POOL_SIZE = 4  # connections a process keeps to PostgreSQL
 SCHEMA_LOCK_KEY = 7_143_311  # the advisory lock that serialises schema changes on PostgreSQL
 
@@ -164,9 +167,17 @@ class PostgresEngine:
                                  f"pip install 'rlsar[postgres]' ({exc})") from None
         self._psycopg = psycopg
         self.where = _without_password(url)
+        self._down_at: float | None = None  # [s, monotonic] when the server was last found lost
+        # the pool logs every failed reconnection at WARNING: rlsar says it once, in one line
+        logging.getLogger("psycopg.pool").setLevel(logging.CRITICAL)
         options = "-c default_transaction_read_only=on" if readonly else ""
-        self.pool = ConnectionPool(url, min_size=1, max_size=POOL_SIZE, open=False,
-                                   kwargs={"options": options, "connect_timeout": int(CONNECT_WAIT_S)})
+        kwargs = {"options": options, "connect_timeout": int(CONNECT_WAIT_S)}
+        try:  # one plain connection first: its error names the cause, the pool's only a timeout
+            psycopg.connect(url, **kwargs).close()
+        except psycopg.Error as exc:
+            raise InputDataError(f"{self.where}: cannot connect to the PostgreSQL inventory: "
+                                 f"{connect_failure(exc)}") from None
+        self.pool = ConnectionPool(url, min_size=1, max_size=POOL_SIZE, open=False, kwargs=kwargs)
         try:
             self.pool.open(wait=True, timeout=CONNECT_WAIT_S)
         except Exception as exc:
@@ -182,16 +193,19 @@ class PostgresEngine:
     def write(self, *, schema: bool = False) -> Iterator[Tx]:
         """One transaction; with ``schema``, it holds the lock that serialises schema changes."""
         psycopg = self._psycopg
+        self._refuse_while_down()
         try:
-            with self.pool.connection(timeout=LOCK_WAIT_S) as conn, conn.transaction():
+            with self.pool.connection(timeout=CONNECT_WAIT_S) as conn, conn.transaction():
                 cur = conn.cursor()
                 cur.execute(f"SET LOCAL lock_timeout = '{int(LOCK_WAIT_S * 1000)}ms'")
                 if schema:
                     cur.execute("SELECT pg_advisory_xact_lock(%s)", (SCHEMA_LOCK_KEY,))
                 yield Tx(cur, "%s")
+            self._down_at = None
         except psycopg.errors.LockNotAvailable as exc:
             raise InputDataError(self.locked(exc)) from None
         except psycopg.OperationalError as exc:
+            self._down_at = time.monotonic()
             raise InputDataError(f"{self.where}: lost the PostgreSQL inventory ({_first_line(exc)})"
                                  ) from None
         except psycopg.DatabaseError as exc:
@@ -199,16 +213,32 @@ class PostgresEngine:
 
     @contextmanager
     def read(self) -> Iterator[Tx]:
-        """A cursor for queries, in a read-only transaction."""
+        """A cursor for queries, in a read-only transaction.
+
+        Reads and writes wait at most ``CONNECT_WAIT_S`` for a connection; after
+        a lost server they fail at once for ``DOWN_RETRY_S`` unless the pool has
+        reconnected meanwhile, so a page polling a stopped server is answered
+        promptly and recovers by itself.
+        """
         psycopg = self._psycopg
+        self._refuse_while_down()
         try:
-            with self.pool.connection(timeout=LOCK_WAIT_S) as conn:
+            with self.pool.connection(timeout=CONNECT_WAIT_S) as conn:
                 yield Tx(conn.cursor(), "%s")
+            self._down_at = None
         except psycopg.OperationalError as exc:
+            self._down_at = time.monotonic()
             raise InputDataError(f"{self.where}: lost the PostgreSQL inventory ({_first_line(exc)})"
                                  ) from None
         except psycopg.DatabaseError as exc:
             raise InputDataError(f"{self.where}: {_first_line(exc)}") from None
+
+    def _refuse_while_down(self) -> None:
+        """Fail at once while the server was lost less than DOWN_RETRY_S ago and is not back."""
+        if (self._down_at is not None and time.monotonic() - self._down_at < DOWN_RETRY_S
+                and not self.pool.get_stats().get("pool_available", 0)):
+            raise InputDataError(f"{self.where}: lost the PostgreSQL inventory (still unreachable; "
+                                 f"retrying)")
 
     def tables(self, tx: Tx) -> set[str]:
         """The tables in the connection's schema."""
@@ -224,6 +254,27 @@ class PostgresEngine:
 def is_postgres_url(target: str | os.PathLike | None) -> bool:
     """Whether ``--db`` names a PostgreSQL server rather than a file."""
     return isinstance(target, str) and target.startswith(("postgresql://", "postgres://"))
+
+
+def connect_failure(exc: Exception) -> str:
+    """The cause of a failed PostgreSQL connection, said once with what to do about it."""
+    text = str(exc)
+    if "password authentication failed" in text or "authentication failed" in text:
+        user = text.split('for user "', 1)[-1].split('"', 1)[0] if 'for user "' in text else "?"
+        return (f"authentication failed for user {user}: check the user and password in the URL "
+                f"(or ~/.pgpass)")
+    if "no password supplied" in text:
+        return "the server wants a password: give it in the URL (or ~/.pgpass)"
+    if "does not exist" in text and "database" in text:
+        name = text.split('database "', 1)[-1].split('"', 1)[0]
+        return f"database {name} does not exist on the server: create it (createdb {name})"
+    if "Connection refused" in text:
+        return "connection refused: is the server running and listening on that host and port?"
+    if "resolve host" in text or "translate host name" in text:
+        return "unknown host: check the host name in the URL"
+    if "timeout expired" in text or "timed out" in text:
+        return f"no answer within {CONNECT_WAIT_S:g} s: check the host, the port and any firewall"
+    return _first_line(exc)
 
 
 def _without_password(url: str) -> str:

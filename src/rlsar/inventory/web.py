@@ -119,9 +119,14 @@ def create_app(inventory: Inventory, *, token: str | None = None):
     from starlette.middleware import Middleware
     from starlette.middleware.base import BaseHTTPMiddleware
 
+    async def unavailable(request: Request, exc: Exception) -> JSONResponse:
+        """The database is down or unreadable: say so at once, in JSON; the next poll may work."""
+        return JSONResponse({"error": str(exc)}, status_code=503)
+
     routes = [Route("/", page), Route("/api/sites", sites), Route("/api/tags", tags),
               Route("/api/tags/{epc}", tag), Route("/api/moved", moved), Route("/api/runs", runs)]
-    return Starlette(routes=routes, middleware=[Middleware(BaseHTTPMiddleware, dispatch=guard)])
+    return Starlette(routes=routes, middleware=[Middleware(BaseHTTPMiddleware, dispatch=guard)],
+                     exception_handlers={InputDataError: unavailable})
 
 
 def serve(inventory: Inventory, host: str, port: int, *, token: str | None) -> None:

@@ -1,0 +1,103 @@
+"""PostgreSQL failures in one quick line: a wrong password, a closed port, an unknown host, a
+missing database, and a server lost while the map serves (503 at once, then recovery)."""
+
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+
+from rlsar.errors import InputDataError
+from rlsar.inventory import Inventory
+from tests.postgres import PostgresServer
+
+
+@pytest.fixture
+def own_server():
+    """A server of the test's own, which it may stop and start again."""
+    pytest.importorskip("psycopg", reason="the postgres extra is not installed")
+    folder = Path(tempfile.mkdtemp(prefix="rlsar-pg-own-"))
+    try:
+        server = PostgresServer(folder)
+    except (RuntimeError, OSError) as exc:
+        shutil.rmtree(folder, ignore_errors=True)
+        pytest.skip(f"no PostgreSQL server could start here: {exc}")
+    yield server
+    server.stop()
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def _cases(server):
+    port = server.port
+    return {
+        "password": (f"postgresql://clerk:wrong@127.0.0.1:{port}/postgres",
+                     "authentication failed for user clerk: check the user and password"),
+        "refused": ("postgresql://postgres@127.0.0.1:1/postgres",
+                    "connection refused: is the server running and listening"),
+        "host": (f"postgresql://postgres@no-such-host.invalid:{port}/postgres",
+                 "unknown host: check the host name"),
+        "database": (f"postgresql://{server.user}@127.0.0.1:{port}/no_such_db",
+                     "database no_such_db does not exist on the server: create it"),
+    }
+
+
+def test_each_connection_failure_is_one_line_naming_its_cause_within_3_s(postgres_server, capfd):
+    postgres_server.require_password("clerk", "right")
+    for name, (url, cause) in _cases(postgres_server).items():
+        started = time.monotonic()
+        with pytest.raises(InputDataError) as info:
+            Inventory(url)
+        took = time.monotonic() - started
+        message = str(info.value)
+        assert cause in message and "\n" not in message, (name, message)
+        assert "***" in message or "wrong" not in message  # the password never printed
+        assert took < 3.0, (name, took)
+    assert capfd.readouterr().err == ""  # the pool's own messages silenced
+
+
+def test_the_map_answers_503_in_json_at_once_while_the_database_is_down_and_recovers(own_server,
+                                                                                       capfd):
+    from starlette.testclient import TestClient
+
+    from rlsar.inventory.web import create_app
+
+    url = own_server.new_database()
+    Inventory(url).close()  # the schema
+    inv = Inventory(url, readonly=True)
+    with TestClient(create_app(inv)) as client:
+        assert client.get("/api/tags").status_code == 200
+        own_server.stop()
+        started = time.monotonic()
+        first = client.get("/api/tags")
+        assert first.status_code == 503 and "lost the PostgreSQL inventory" in first.json()["error"]
+        assert time.monotonic() - started < 4.0
+        started = time.monotonic()
+        again = client.get("/api/runs")
+        assert again.status_code == 503 and time.monotonic() - started < 1.0  # at once
+        own_server.start()
+        deadline = time.monotonic() + 20
+        while client.get("/api/tags").status_code != 200:
+            assert time.monotonic() < deadline, "the map did not recover after the server came back"
+            time.sleep(0.5)
+    inv.close()
+    assert "Traceback" not in capfd.readouterr().err
+
+
+def test_a_server_lost_mid_run_is_one_line_and_no_pool_chatter(own_server, capfd):
+    from tests.test_inventory import _estimate
+
+    inv = Inventory(own_server.new_database())
+    run = inv.start_run("simulate")
+    inv.record(run, 0, [_estimate("A", 1.0)])
+    own_server.stop()
+    with pytest.raises(InputDataError, match=r"lost the PostgreSQL inventory") as info:
+        inv.record(run, 1, [_estimate("A", 1.1)])
+    assert "\n" not in str(info.value)
+    started = time.monotonic()
+    with pytest.raises(InputDataError, match=r"still unreachable"):
+        inv.record(run, 2, [_estimate("A", 1.2)])  # the next step's write: at once, not 30 s
+    assert time.monotonic() - started < 1.0
+    time.sleep(2.5)  # the pool tries to reconnect in the background meanwhile
+    inv.close()
+    assert capfd.readouterr().err == ""
