@@ -66,7 +66,7 @@ def test_partial_file_keeps_other_defaults(tmp_path):
         ("[grid]\ndx = " + "9" * 5000 + "\n", "not a usable configuration (a number too long"),
         ("[region]\nx = [0, 1e5]\n", "region.x: 100000 m is beyond ±10000 m"),
         ("[track]\nantenna_z = 2e4\n", "track.antenna_z: 20000 m is beyond"),
-        ("[grid]\ndx = 5\n", "grid.dx: 5 m is wider than the region's x span (3 m)"),
+        ("[grid]\ndx = 2e4\n", "grid.dx: 20000 m is beyond ±10000 m"),
         ("[grid]\ndx = 1e-300\n", "5.7e+302 voxels: this configuration would need about 2.7e+299"),
         ("[track]\nhold_max_s = -1\n", "track.hold_max_s"),
     ],

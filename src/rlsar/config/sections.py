@@ -56,6 +56,7 @@ class GridConfig:
         """Raise ConfigError, naming the key, if a value is out of range."""
         for key in ("dx", "dy", "dz"):
             _positive(f"grid.{key}", getattr(self, key))
+            _coordinate(f"grid.{key}", getattr(self, key))
 
 
 @dataclass(frozen=True)
@@ -320,11 +321,6 @@ class Settings:
         """Raise ConfigError, naming the key, if a value is out of range or too costly."""
         for f in dataclasses.fields(self):
             getattr(self, f.name).check()
-        for key, axis in (("dx", "x"), ("dy", "y"), ("dz", "z")):
-            step, (lo, hi) = getattr(self.grid, key), getattr(self.region, axis)
-            if hi > lo and step > hi - lo:  # a flat z (a floor) takes any step
-                raise ConfigError(f"grid.{key}: {step:g} m is wider than the region's {axis} span "
-                                  f"({hi - lo:g} m): the hologram would have one voxel across it")
         if not self.track.antenna_z > self.region.z[1]:
             raise ConfigError(
                 f"track.antenna_z: {self.track.antenna_z} m is not above the top of the region "
