@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
 from rlsar.records import Move, ScanLog
 from rlsar.sar import localizer as localizer_module
 from rlsar.sar.localizer import Localizer

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
 from rlsar.records import Move
 from rlsar.sar.localizer import Localizer
 from rlsar.sim.scanner import SimScanner

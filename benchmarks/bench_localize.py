@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
 from rlsar.records import Move, ScanLog, write_feedback, write_reads
 from rlsar.sar.localizer import Localizer
 from rlsar.sim.scanner import SimScanner

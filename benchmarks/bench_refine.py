@@ -13,7 +13,7 @@ import numpy as np
 from bench_combine import SERPENTINE
 
 from rlsar.config import Settings
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
 from rlsar.sar.localizer import Localizer
 from rlsar.sim.scanner import SimScanner
 from rlsar.sim.scene import store_scene

@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
 from rlsar.sim.scanner import SimScanner
 from rlsar.sim.scene import store_scene
 

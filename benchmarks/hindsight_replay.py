@@ -19,7 +19,7 @@ import numpy as np
 
 from rlsar.config import load_settings
 from rlsar.experiments.episode import run_episode
-from rlsar.planning.base import PlannerState
+from rlsar.planner import PlannerState
 from rlsar.session import Session
 from rlsar.sim.scanner import SimScanner
 from rlsar.sim.scene import evaluation_scenes, settings_for_scene

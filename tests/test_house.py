@@ -63,6 +63,39 @@ def test_no_import_cycle_in_src():
             visit(name, [name])
 
 
+def _layers() -> dict[str, int]:
+    """The layer of each package and top-level module, as docs/architecture.md draws them."""
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    block = text.split("## Which way the imports run", 1)[1].split("```", 2)[1]
+    layers = {}
+    for line in block.strip().splitlines():
+        rank, names = line.split(None, 1)
+        layers.update({n.strip(): int(rank) for n in names.split(",")})
+    return layers
+
+
+def _package(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "rlsar"
+
+
+def test_imports_run_down_the_layers_the_docs_draw():
+    modules = _modules()
+    layers = _layers()
+    missing = sorted({_package(m) for m in modules} - set(layers) - {"rlsar"})
+    assert not missing, f"docs/architecture.md places no layer for {missing}"
+    wrong = []
+    for name, path in modules.items():
+        here = _package(name)
+        if here == "rlsar":  # the package's own __init__ (lazy names only)
+            continue
+        for dep in _imports(path, name, modules):
+            there = _package(dep)
+            if there not in (here, "rlsar") and layers[there] >= layers[here]:
+                wrong.append(f"{name} -> {dep} ({here} {layers[here]} -> {there} {layers[there]})")
+    assert not wrong, "imports that run sideways or up: " + "; ".join(wrong)
+
+
 def test_the_cycle_check_catches_a_cycle(tmp_path):
     pkg = tmp_path / "rlsar"
     pkg.mkdir()

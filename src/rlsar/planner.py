@@ -1,4 +1,9 @@
-"""The planner interface: given what the session knows, where should the antenna go next?"""
+"""The Planner protocol beside the Scanner protocol: given what the session knows, where next?
+
+Planners live in :mod:`rlsar.planning`; the session and the simulator need
+only this interface and :mod:`rlsar.paths`, never a planner, so nothing below
+``planning`` imports it.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +13,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
-from rlsar.sar.localizer import TagEstimate
+from rlsar.sar.estimate import TagEstimate
 
 MIN_SCAN_M = 0.5  # [m] scans shorter than this are penalised (thesis eq. 3.16)
 

@@ -24,8 +24,8 @@ import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.errors import RlsarError
-from rlsar.planning.base import Planner, PlannerState, SessionAwarePlanner
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
+from rlsar.planner import Planner, PlannerState, SessionAwarePlanner
 from rlsar.records import Move, ScanLog, path_length_m
 from rlsar.sar.localizer import Localizer, TagEstimate
 from rlsar.scanner import Scanner

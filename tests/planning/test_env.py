@@ -7,7 +7,7 @@ import pytest
 
 from rlsar.config import Settings, load_settings
 from rlsar.errors import ConfigError
-from rlsar.planning.base import PlannerState
+from rlsar.planner import PlannerState
 from rlsar.planning.env import ScanEnv, bound_gap, scan_penalty
 from rlsar.planning.observation import action_to_setpoint, build_observation
 from rlsar.records import Scene, SceneTag

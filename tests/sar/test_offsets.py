@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from rlsar.config import load_settings
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
 from rlsar.sar.localizer import Localizer
 from rlsar.sar.offsets import MIN_ALIGNMENT, fit_offsets
 from rlsar.sim.radio import FCC_CHANNELS_HZ

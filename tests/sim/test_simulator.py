@@ -5,7 +5,7 @@ import pytest
 
 from rlsar.config import SPEED_OF_LIGHT, Settings, load_settings
 from rlsar.errors import TrackError
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
 from rlsar.records import Move, read_scene, write_scene
 from rlsar.sar.localizer import Localizer
 from rlsar.sim.motion import plan_motion, sample_feedback

@@ -127,7 +127,7 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     import numpy as np
 
     from rlsar.experiments.episode import Episode, load_scene
-    from rlsar.planning.base import SessionAwarePlanner
+    from rlsar.planner import SessionAwarePlanner
     from rlsar.planning.registry import make_planner
     from rlsar.session import Session
     from rlsar.sim.scene import settings_on_a_real_track

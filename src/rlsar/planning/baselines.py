@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from rlsar.config import Settings, TrackConfig
-from rlsar.planning.base import PlannerState
+from rlsar.planner import PlannerState
 
 SPIRAL_STEP_M = 0.1  # [m] inward offset per loop (thesis §4.3)
 

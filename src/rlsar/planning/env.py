@@ -49,7 +49,7 @@ import gymnasium as gym
 import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, ConvergenceConfig, Settings, load_settings
-from rlsar.planning.base import MIN_SCAN_M
+from rlsar.planner import MIN_SCAN_M
 from rlsar.planning.observation import (
     BOUND_FEATURES_PER_TAG,
     N_TAGS,

@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.planning.base import MIN_SCAN_M, PlannerState
+from rlsar.planner import MIN_SCAN_M, PlannerState
 from rlsar.sim.radio import pattern_exponent
 
 SAMPLES_PER_SCAN = 12  # predicted read positions along a candidate segment

@@ -24,8 +24,8 @@ import numpy as np
 
 from rlsar.config import Settings
 from rlsar.errors import RlsarError
-from rlsar.planning.base import PlannerState
-from rlsar.planning.paths import setpoint_grid
+from rlsar.paths import setpoint_grid
+from rlsar.planner import PlannerState
 
 BEAM_WIDTH = 2  # partial sequences kept after each step
 RIVALS = ("greedy", "spiral", "random", "ppo")  # replayed on the same round, to bound the search

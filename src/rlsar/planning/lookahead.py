@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.planning.base import MIN_SCAN_M, PlannerState
-from rlsar.planning.paths import setpoint_grid
+from rlsar.paths import setpoint_grid
+from rlsar.planner import MIN_SCAN_M, PlannerState
 from rlsar.records import Scene, SceneTag
 from rlsar.sar.localizer import TagEstimate
 

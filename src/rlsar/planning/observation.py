@@ -34,7 +34,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from rlsar.config import ConvergenceConfig, Settings
-from rlsar.planning.base import PlannerState
+from rlsar.planner import PlannerState
 from rlsar.sar.localizer import TagEstimate
 
 N_TAGS = 5  # N of thesis footnote 5

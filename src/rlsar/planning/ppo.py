@@ -22,7 +22,7 @@ import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings, load_settings, settings_to_dict
 from rlsar.errors import ConfigError
-from rlsar.planning.base import PlannerState
+from rlsar.planner import PlannerState
 from rlsar.planning.observation import (
     N_TAGS,
     OBSERVATION_SIZES,

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from rlsar.errors import ConfigError
-from rlsar.planning.base import Planner
+from rlsar.planner import Planner
 from rlsar.planning.baselines import RandomPlanner, SpiralPlanner
 from rlsar.planning.greedy import GreedyPlanner
 

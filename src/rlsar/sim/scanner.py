@@ -16,7 +16,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 
 from rlsar.config import SPEED_OF_LIGHT, Settings
-from rlsar.planning.paths import tau_init
+from rlsar.paths import tau_init
 from rlsar.records import Move, Reads, ScanLog, Scene
 from rlsar.sim.motion import plan_motion, sample_feedback, sample_read_times
 from rlsar.sim.radio import FCC_CHANNELS_HZ, RadioModel, readability
