@@ -11,7 +11,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PIP) install -q --upgrade pip
 	# torch first and pinned: the CPU build on this disk; stable-baselines3 would pull a CUDA one
 	$(PIP) install -q "torch==2.13.0"
-	$(PIP) install -q -e ".[test,camera,rl]"
+	$(PIP) install -q -e ".[server,rl,test,camera]"
 	touch $@
 
 demo: $(VENV)/.installed

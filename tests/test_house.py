@@ -148,3 +148,53 @@ def test_config_reference_lists_every_key():
                     for f in dataclasses.fields(getattr(settings, section.name))
                     if f"| `{f.name}` |" not in body]
     assert not missing, f"docs/config.md lacks {missing}"
+
+
+HEAVY = ("numba", "pyarrow", "matplotlib", "torch", "rerun", "gymnasium", "stable_baselines3",
+         "scipy", "zmq", "serial")
+
+
+def test_the_command_line_core_loads_no_heavy_library():
+    """``rlsar --help`` and the edge agent's start pay for none of the server's libraries."""
+    import sys
+
+    code = ("import sys, rlsar.cli, rlsar.cli.hardware; "
+            f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_every_extra_library_names_an_extra_that_pyproject_declares():
+    import tomllib
+
+    from rlsar.errors import EXTRAS
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert not {extra for extra in EXTRAS.values()} - set(declared)
+    for needs in (("numba", "server"), ("zmq", "edge"), ("gymnasium", "rl")):
+        module, extra = needs
+        assert EXTRAS[module] == extra
+        assert any(module.replace("zmq", "pyzmq").replace("serial", "pyserial") in d
+                   for d in declared[extra]), (module, declared[extra])
+
+
+def test_a_missing_extra_is_one_line_with_its_pip_line(tmp_path):
+    import sys
+
+    code = ("import sys; sys.modules['rerun'] = None; from rlsar.cli import main; "
+            f"sys.exit(main(['simulate', '--scene', 'store', '--max-steps', '0', '--no-db', '--quiet', "
+            f"'--twin', {str(tmp_path / 't.rrd')!r}, '--json', {str(tmp_path / 'o.json')!r}]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(lines) == 1, out.stderr
+    assert lines[0].startswith("rlsar: error: the digital twin (--twin, --twin-live) needs the "
+                               "server extra: pip install 'rlsar[server]'"), lines[0]
+
+
+def test_a_plain_import_of_an_extras_library_is_the_same_one_line():
+    from rlsar.errors import DependencyNotInstalled, RlsarError, missing_dependency
+
+    error = missing_dependency(ModuleNotFoundError("No module named 'numba'", name="numba"))
+    assert isinstance(error, DependencyNotInstalled) and isinstance(error, RlsarError)
+    assert "needs the server extra: pip install 'rlsar[server]'" in str(error)
+    assert missing_dependency(ModuleNotFoundError("No module named 'x'", name="x")) is None

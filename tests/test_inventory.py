@@ -3,6 +3,7 @@
 import sqlite3
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -136,6 +137,14 @@ inv.close()
 """
 
 
+def _has_run(target, track):
+    inv = Inventory(target, readonly=True)
+    try:
+        return any(r["track"] == track for r in inv.runs())
+    finally:
+        inv.close()
+
+
 def test_concurrent_writers_lose_nothing_and_a_killed_run_stays_unfinished(inventory_target):
     Inventory(inventory_target).close()
     writers, scans = 4, 20
@@ -146,6 +155,10 @@ def test_concurrent_writers_lose_nothing_and_a_killed_run_stays_unfinished(inven
     for p in procs:
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
+    deadline = time.monotonic() + 60  # the killed writer has its run open and is writing
+    while not _has_run(inventory_target, "track-9"):
+        assert time.monotonic() < deadline and killed.poll() is None, "the killed writer never began"
+        time.sleep(0.1)
     killed.kill()
     killed.communicate(timeout=30)
     inv = Inventory(inventory_target, readonly=True)

@@ -4,6 +4,11 @@ Each error's message is complete on its own: it names the file, row or key at
 fault. The CLI prints ``rlsar: error: <message>`` and exits with status 2.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 
 class RlsarError(Exception):
     """Base of every error rlsar raises on purpose."""
@@ -27,6 +32,45 @@ class ReaderError(RlsarError):
 
 class LinkError(RlsarError):
     """The edge-to-server link failed or timed out."""
+
+
+class DependencyNotInstalled(RlsarError):
+    """An optional library is missing; the message gives the pip line of the extra that has it."""
+
+
+EXTRAS = {  # module → the extra of pyproject.toml that installs it
+    "numba": "server", "matplotlib": "server", "rerun": "server",
+    "zmq": "edge", "serial": "edge",
+    "gymnasium": "rl", "stable_baselines3": "rl", "torch": "rl",
+    "ray": "ray", "psycopg": "postgres", "psycopg_pool": "postgres",
+    "starlette": "web", "uvicorn": "web",
+    "sllurp": "llrp", "mercury": "thingmagic", "pyrealsense2": "camera",
+}
+
+
+def optional_import(module: str, needed_for: str) -> Any:
+    """Import ``module``, or raise :class:`DependencyNotInstalled` with its extra's pip line.
+
+    The one way rlsar loads a library that an extra brings, so every missing
+    one reads the same; :func:`missing_dependency` gives the same line for a
+    plain ``import`` that failed.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise _not_installed(module, needed_for, exc) from None
+
+
+def missing_dependency(exc: ImportError) -> DependencyNotInstalled | None:
+    """The one-line error for an import of an extra's library that failed, or None."""
+    name = (getattr(exc, "name", None) or "").split(".")[0]
+    return _not_installed(name, "this command", exc) if name in EXTRAS else None
+
+
+def _not_installed(module: str, needed_for: str, exc: ImportError) -> DependencyNotInstalled:
+    extra = EXTRAS.get(module.split(".")[0], "all")
+    return DependencyNotInstalled(f"{needed_for} needs the {extra} extra: pip install "
+                                  f"'rlsar[{extra}]' ({exc})")
 
 
 QUOTE_CHARS = 60  # a value quoted in a message is cut to this many characters

@@ -5,12 +5,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
 import matplotlib.patches as mpatches
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from rlsar.config import Settings
 from rlsar.records import Scene
@@ -26,7 +24,8 @@ def draw_map(
     title: str = "rlsar session",
 ) -> Path:
     """Write the map; each estimate is drawn with its region's (c_x, c_y) box (eq. 3.13)."""
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig = Figure(figsize=(7, 5))  # no pyplot: no global backend, nothing to close
+    ax = fig.subplots()
     (x0, x1), (y0, y1) = settings.track.x, settings.track.y
     ax.add_patch(mpatches.Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, lw=1.5, ec="0.3",
                                     label="track"))
@@ -57,7 +56,7 @@ def draw_map(
     handles = [mpatches.Patch(ec="#2ca02c", fill=False, label="converged (region box)"),
                mpatches.Patch(ec="#d62728", fill=False, label="not converged")]
     if truth:
-        handles.append(plt.Line2D([], [], color="k", marker="+", ls="", label="truth"))
+        handles.append(Line2D([], [], color="k", marker="+", ls="", label="truth"))
     ax.legend(handles=[*ax.get_legend_handles_labels()[0], *handles], fontsize=7,
               loc="upper right", framealpha=0.9)
     ax.set(xlim=(x0 - 0.1, x1 + 0.1), ylim=(y0 - 0.1, y1 + 0.1), xlabel="x [m]", ylabel="y [m]",
@@ -66,5 +65,4 @@ def draw_map(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path

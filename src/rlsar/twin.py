@@ -22,7 +22,7 @@ import numpy as np
 
 from rlsar.config import Settings
 from rlsar.devices.camera import CloudAccumulator
-from rlsar.errors import InputDataError
+from rlsar.errors import InputDataError, optional_import
 from rlsar.records import Scene
 from rlsar.session import StepEvent
 
@@ -133,7 +133,7 @@ class Twin:
         camera: CloudAccumulator | None = None,
         name: str = "rlsar",
     ) -> None:
-        import rerun as rr
+        rr = optional_import("rerun", "the digital twin (--twin, --twin-live)")
 
         self._rr = rr
         self.settings = settings

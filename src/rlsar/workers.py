@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterator, Sequence
 from multiprocessing.context import SpawnContext
 from typing import Any, TypeVar
 
-from rlsar.errors import RlsarError
+from rlsar.errors import RlsarError, optional_import
 
 T = TypeVar("T")
 
@@ -51,10 +51,7 @@ def ray_map(fn: Callable[[Any], T], jobs: Sequence[Any], address: str, *,
     Raises:
         RlsarError: Ray is not installed, or no cluster answers at ``address``.
     """
-    try:
-        import ray
-    except ImportError as exc:
-        raise RlsarError(f"--ray needs the ray extra: pip install 'rlsar[ray]' ({exc})") from None
+    ray = optional_import("ray", "--ray")
     _probe(address)
     if ray.is_initialized():  # one cluster per call: the address given, not a previous one
         ray.shutdown()

@@ -62,8 +62,8 @@ def test_training_twice_with_one_seed_gives_the_same_policy(tmp_path):
 
 
 def test_the_shipped_policy_flies_the_store_scene_within_the_track():
-    from rlsar.experiments.episode import load_scene
     from rlsar.planning.ppo import SHIPPED_POLICY
+    from rlsar.sim.scene import load_scene
 
     meta = json.loads(SHIPPED_POLICY.with_suffix(".json").read_text())
     assert meta["observation_version"] in OBSERVATION_SIZES  # a layout this rlsar reads

@@ -15,7 +15,7 @@ import click
 
 from rlsar.cli import doctor, hardware, inventory, offline, simulation  # noqa: F401 - they register commands
 from rlsar.cli.common import EXIT_BAD_INPUT, cli, one_line
-from rlsar.errors import RlsarError
+from rlsar.errors import RlsarError, missing_dependency
 
 __all__ = ["cli", "main"]
 
@@ -34,6 +34,12 @@ def main(argv: list[str] | None = None) -> int:
         return 130
     except RlsarError as exc:
         click.echo(f"rlsar: error: {one_line(str(exc))}", err=True)
+        return EXIT_BAD_INPUT
+    except ImportError as exc:  # an extra's library imported plainly (numba, matplotlib, ...)
+        missing = missing_dependency(exc)
+        if missing is None:
+            raise
+        click.echo(f"rlsar: error: {one_line(str(missing))}", err=True)
         return EXIT_BAD_INPUT
     return 0
 

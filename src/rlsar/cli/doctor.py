@@ -34,8 +34,7 @@ def doctor(track_url: str, reader_url: str, config_path: str, scene_path: str | 
     from rlsar.devices.grbl import GrblTrack
     from rlsar.devices.reader_urls import open_reader
     from rlsar.devices.scanner import HardwareScanner, ScanAborted
-    from rlsar.experiments.episode import load_scene
-    from rlsar.sim.scene import store_scene
+    from rlsar.sim.scene import load_scene, store_scene
 
     settings = load_settings(config_path)
     report = Report()

@@ -73,8 +73,7 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
     import queue
 
     from rlsar.devices.edge import EdgeAgent
-    from rlsar.experiments.episode import load_scene
-    from rlsar.sim.scene import settings_on_a_real_track
+    from rlsar.sim.scene import load_scene, settings_on_a_real_track
 
     settings = load_settings(config_path)
     scene = load_scene(scene_path) if scene_path else None
@@ -126,11 +125,11 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     """The closed loop on real hardware, through an edge agent or with local devices."""
     import numpy as np
 
-    from rlsar.experiments.episode import Episode, load_scene
+    from rlsar.experiments.episode import Episode
     from rlsar.planner import SessionAwarePlanner
     from rlsar.planning.registry import make_planner
     from rlsar.session import Session
-    from rlsar.sim.scene import settings_on_a_real_track
+    from rlsar.sim.scene import load_scene, settings_on_a_real_track
 
     if (edge_url is None) == (track_url is None):
         raise click.UsageError("give either --edge or --track with --reader")

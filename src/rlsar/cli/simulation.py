@@ -9,7 +9,7 @@ import click
 
 from rlsar.cli.common import SessionOutputs, cli, echo_progress, max_steps_option, output_options
 from rlsar.config import load_settings
-from rlsar.planning.ppo import DEFAULT_SCENE_POOL
+from rlsar.config.training import DEFAULT_SCENE_POOL
 from rlsar.records import write_json
 
 
@@ -32,9 +32,9 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
              twin_live: bool, cloud_path: Path | None, camera: bool, no_db: bool,
              db_path: str | None) -> None:
     """One closed-loop localization episode in the simulator (thesis §4.2)."""
-    from rlsar.experiments.episode import load_scene, run_episode
+    from rlsar.experiments.episode import run_episode
     from rlsar.planning.registry import make_planner
-    from rlsar.sim.scene import check_scene_in_region, settings_for_scene
+    from rlsar.sim.scene import check_scene_in_region, load_scene, settings_for_scene
 
     settings = load_settings(config_path)
     scene = load_scene(scene_path)
@@ -76,11 +76,10 @@ def evaluate(scene_path: str, n_tags: int | None, planners: str, rounds: int, se
              max_steps: int, config_path: str, workers: int | None, ray_address: str | None,
              out: Path) -> None:
     """Evaluate planners over many simulated rounds (thesis chapters 5 and 6)."""
-    from rlsar.experiments.episode import load_scene
     from rlsar.experiments.evaluate import evaluate as run_evaluation
     from rlsar.experiments.report import coverage_table, table
     from rlsar.planning.registry import make_planner
-    from rlsar.sim.scene import evaluation_scenes
+    from rlsar.sim.scene import evaluation_scenes, load_scene
 
     if n_tags is not None and scene_path != "random":
         raise click.BadParameter("applies only to --scene random", param_hint="--tags")
@@ -119,9 +118,9 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
     """Simulated end-to-end localization of the thesis store, with results in a folder."""
     import numpy as np
 
-    from rlsar.experiments.episode import load_scene, run_episode
+    from rlsar.experiments.episode import run_episode
     from rlsar.mapview import draw_map
-    from rlsar.sim.scene import settings_for_scene
+    from rlsar.sim.scene import load_scene, settings_for_scene
 
     settings = load_settings(config_path)
     scene = load_scene("store")
@@ -186,8 +185,8 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
     """Train the PPO trajectory planner in the simulator (thesis §3.3)."""
     import os
 
-    from rlsar.experiments.episode import load_scene
     from rlsar.planning.ppo import train as run_training
+    from rlsar.sim.scene import load_scene
 
     settings = load_settings(config_path)
     scene = load_scene(scene_path) if scene_path else None

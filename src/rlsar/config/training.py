@@ -27,6 +27,7 @@ from rlsar.errors import ConfigError
 Span = tuple[float, float]
 NAMED_WORLDS = ("thesis", "calibrated", "realistic")
 REWARDS = ("thesis", "per_tag", "shaped")
+DEFAULT_SCENE_POOL = 256  # drawn scenes kept per training worker (rlsar train --scene-pool)
 
 
 @dataclass(frozen=True)

@@ -14,17 +14,11 @@ from typing import Any
 import numpy as np
 
 from rlsar.config import CameraConfig
-from rlsar.errors import ReaderError
+from rlsar.errors import ReaderError, optional_import
 
 
 def _realsense() -> Any:
-    try:
-        import pyrealsense2 as rs
-    except ImportError as exc:
-        raise ReaderError(
-            f"the RealSense camera needs the camera extra: pip install 'rlsar[camera]' ({exc})"
-        ) from None
-    return rs
+    return optional_import("pyrealsense2", "the RealSense camera")
 
 
 def camera_to_world(points: np.ndarray, antenna_xyz: tuple[float, float, float],

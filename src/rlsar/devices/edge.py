@@ -39,7 +39,7 @@ from rlsar.devices.protocol import (
     parse_trajectory,
     split_frames,
 )
-from rlsar.errors import ConfigError, LinkError, RlsarError
+from rlsar.errors import ConfigError, LinkError, RlsarError, optional_import
 from rlsar.netaddr import is_loopback_host
 from rlsar.records import LogAppender, Move, Reads, ScanLog, trajectory_to_list
 from rlsar.scanner import LiveScanner
@@ -52,9 +52,7 @@ CLOSE_WAIT_S = 5.0  # [s] close() waits this long for a scan being served to end
 
 
 def _zmq() -> Any:
-    import zmq
-
-    return zmq
+    return optional_import("zmq", "the edge link")
 
 
 def is_loopback(endpoint: str) -> bool:

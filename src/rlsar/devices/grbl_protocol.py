@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlparse
 
-from rlsar.errors import TrackError
+from rlsar.errors import TrackError, optional_import
 
 GRBL_ERRORS = {
     1: "G-code words consist of a letter and a value; letter was not found",
@@ -114,10 +114,7 @@ def _xyz(text: str) -> tuple[float, float, float]:
 
 def open_serial(url: str, timeout_s: float = 0.05):
     """Open ``serial:///dev/ttyACM0?baud=115200`` or any pyserial URL (``loop://``, ``socket://``)."""
-    try:
-        import serial
-    except ImportError as exc:  # pragma: no cover - pyserial is a dependency
-        raise TrackError(f"pyserial is missing ({exc})") from None
+    serial = optional_import("serial", "the grbl track")
     parsed = urlparse(url)
     baud = int(parse_qs(parsed.query).get("baud", ["115200"])[0])
     try:

@@ -21,7 +21,7 @@ from typing import Any
 
 from rlsar.config import ReaderConfig
 from rlsar.devices.readers import FaultCallback, ReadsCallback, epc_text
-from rlsar.errors import ReaderError
+from rlsar.errors import ReaderError, optional_import
 from rlsar.records import Reads
 
 IMPINJ_PEN = 25882  # Impinj's IANA enterprise number, the DeviceManufacturerName of its readers
@@ -152,11 +152,9 @@ class LlrpReader:
         Raises:
             ReaderError: one line, when the reader cannot give phase on the configured channels.
         """
-        try:
-            from sllurp.llrp import LLRPReaderClient, LLRPReaderConfig, LLRPReaderState
-        except ImportError as exc:
-            raise ReaderError(f"the LLRP reader needs the llrp extra (GPL-3.0): "
-                              f"pip install 'rlsar[llrp]' ({exc})") from None
+        llrp = optional_import("sllurp.llrp", "the LLRP reader (GPL-3.0)")
+        LLRPReaderClient, LLRPReaderConfig, LLRPReaderState = (
+            llrp.LLRPReaderClient, llrp.LLRPReaderConfig, llrp.LLRPReaderState)
         self._on_reads, self._on_fault = on_reads, on_fault
         self._ready.clear()
         self._failed.clear()

@@ -13,7 +13,7 @@ from typing import Any
 
 from rlsar.config import ReaderConfig
 from rlsar.devices.readers import FaultCallback, ReadsCallback, epc_text
-from rlsar.errors import ReaderError
+from rlsar.errors import ReaderError, optional_import
 from rlsar.records import Reads
 
 DEFAULT_CHANNEL_KHZ = 915250  # the thesis' fixed carrier
@@ -45,12 +45,7 @@ class ThingMagicReader:
 
     def start(self, on_reads: ReadsCallback, on_fault: FaultCallback | None = None) -> None:
         """Connect, register the exception handler, and start asynchronous reading."""
-        try:
-            import mercury
-        except ImportError as exc:
-            raise ReaderError(
-                f"the ThingMagic reader needs the thingmagic extra: pip install 'rlsar[thingmagic]' "
-                f"({exc})") from None
+        mercury = optional_import("mercury", "the ThingMagic reader")
         self._on_reads, self._on_fault = on_reads, on_fault
         try:
             self._reader = mercury.Reader(self.uri)

@@ -10,27 +10,12 @@ from typing import Any
 import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
-from rlsar.errors import InputDataError
 from rlsar.planning.registry import make_planner
-from rlsar.records import Scene, read_scene, write_scan_dir
+from rlsar.records import Scene, write_scan_dir
 from rlsar.sar.localizer import TagEstimate
 from rlsar.session import Listener, Session, SessionResult
 from rlsar.sim.scanner import SimScanner
-from rlsar.sim.scene import settings_for_scene, store_scene
-
-BUILTIN_SCENES = {"store": store_scene}
-
-
-def load_scene(name_or_path: str | Path) -> Scene:
-    """A scene file, or a built-in scene by name (``store``: the thesis store)."""
-    factory = BUILTIN_SCENES.get(str(name_or_path))
-    if factory is not None:
-        return factory()
-    path = Path(name_or_path)
-    if not path.exists():
-        raise InputDataError(
-            f"{path}: scene file not found (built-in scenes: {', '.join(BUILTIN_SCENES)})")
-    return read_scene(path)
+from rlsar.sim.scene import settings_for_scene
 
 
 @dataclass

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from rlsar.config import Settings
-from rlsar.experiments import figures, report
+from rlsar.experiments import report
 from rlsar.experiments.episode import run_episode
 from rlsar.experiments.results import NO_FILTER, Evaluation, RoundResult, box_score
 from rlsar.records import Scene, write_json
@@ -157,6 +157,8 @@ def evaluate(
     data = Evaluation(list(planners), rounds, seed, max_steps, _scene_label(scenes), results,
                       settings.sar.region_level, settings.convergence.box)
     write_json(data.to_json(), out / "results.json", indent=None)  # MBs of numbers: compact
+    from rlsar.experiments import figures  # matplotlib loads here, not with the rounds
+
     written = figures.write_all(data, out)
     report.write_report(data, out / "report.md", written)
     return data

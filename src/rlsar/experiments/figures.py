@@ -1,15 +1,12 @@
-"""The evaluation's figures, one function per thesis figure (PNG, matplotlib Agg)."""
+"""The evaluation's figures, one function per thesis figure (PNG; matplotlib Figures, no pyplot)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure
 
 from rlsar.experiments.results import (
     NO_FILTER,
@@ -41,7 +38,6 @@ def _cdf(ax, values, label, **kw) -> None:
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
-    plt.close(fig)
     return path
 
 
@@ -51,7 +47,8 @@ def _norms(rounds: Sequence[RoundResult]) -> np.ndarray:
 
 def axis_error_cdf(groups: Groups, planners: Sequence[str], out: Path) -> Path:
     """Fig. 6-1: CDF of the absolute error along x, y and z, per planner."""
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.4), sharey=True)
+    fig = Figure(figsize=(11, 3.4))
+    axes = fig.subplots(1, 3, sharey=True)
     for ax, axis, name in zip(axes, range(3), "xyz", strict=True):
         for p in planners:
             _cdf(ax, np.abs(final_errors(groups[p])[:, axis]), p)
@@ -65,7 +62,8 @@ def axis_error_cdf(groups: Groups, planners: Sequence[str], out: Path) -> Path:
 
 def error_cdf(groups: Groups, planners: Sequence[str], out: Path) -> Path:
     """Fig. 6-2: CDF of the 3D error, per planner."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig = Figure(figsize=(5.5, 3.8))
+    ax = fig.subplots()
     for p in planners:
         _cdf(ax, _norms(groups[p]), p)
     ax.set(xlabel="3D error [m]", ylabel="CDF", title="Fig. 6-2: 3D localization error")
@@ -76,7 +74,8 @@ def error_cdf(groups: Groups, planners: Sequence[str], out: Path) -> Path:
 
 def error_against_distance(groups: Groups, planners: Sequence[str], out: Path) -> Path:
     """Fig. 6-3: mean 3D error against the distance flown, with a 10th–90th percentile band."""
-    fig, ax = plt.subplots(figsize=(6, 3.8))
+    fig = Figure(figsize=(6, 3.8))
+    ax = fig.subplots()
     edges = np.arange(DISTANCE_BIN_START_M, DISTANCE_BIN_STOP_M, DISTANCE_BIN_WIDTH_M)
     for p in planners:
         pts = np.array([c for r in groups[p] for c in r.curve], dtype=float).reshape(-1, 2)
@@ -103,7 +102,8 @@ def error_against_distance(groups: Groups, planners: Sequence[str], out: Path) -
 def _bars(groups: Groups, planners: Sequence[str], values: Callable[[list[RoundResult]], np.ndarray],
           ylabel: str, title: str, path: Path) -> Path:
     """Mean per planner with 10th–90th percentile whiskers (never below zero length)."""
-    fig, ax = plt.subplots(figsize=(5, 3.6))
+    fig = Figure(figsize=(5, 3.6))
+    ax = fig.subplots()
     vals = [values(groups[p]) for p in planners]
     means = [float(v.mean()) if v.size else 0.0 for v in vals]
     err = np.array([[m - np.percentile(v, 10), np.percentile(v, 90) - m] if v.size else [0.0, 0.0]
@@ -132,7 +132,8 @@ def error_against_confidence(rounds: Sequence[RoundResult], out: Path) -> Path |
     metrics = np.array([m for r in rounds for m in r.metrics], dtype=float).reshape(-1, 5)
     if not len(metrics):
         return None
-    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
+    fig = Figure(figsize=(12, 3.4))
+    axes = fig.subplots(1, 3)
     for ax, col, err_col, name, bins in (
         (axes[0], 0, 4, "DoP", np.array(DOP_BINS)),
         (axes[1], 1, 3, "c_x [m]", np.array(CX_BINS_M)),
@@ -159,7 +160,8 @@ def error_against_confidence(rounds: Sequence[RoundResult], out: Path) -> Path |
 def interval_filter_cdf(with_filter: Sequence[RoundResult], without: Sequence[RoundResult],
                         out: Path) -> Path:
     """Fig. 5-2: 3D error CDF of the random planner with and without the maximum-gap filter."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig = Figure(figsize=(5.5, 3.8))
+    ax = fig.subplots()
     _cdf(ax, _norms(with_filter), "with interval filter")
     _cdf(ax, _norms(without), "without interval filter", linestyle="--")
     ax.set(xlabel="3D error [m]", ylabel="CDF", title="Fig. 5-2: benefit of interval filtering")
@@ -174,7 +176,8 @@ def region_calibration(groups: Groups, planners: Sequence[str], region_level: fl
     curves = {p: calibration_curve(groups[p], region_level) for p in planners}
     if not any(curves.values()):
         return None
-    fig, ax = plt.subplots(figsize=(4.8, 4.2))
+    fig = Figure(figsize=(4.8, 4.2))
+    ax = fig.subplots()
     ax.plot([0.5, 1.0], [0.5, 1.0], color="0.6", lw=1, ls="--", label="calibrated")
     for p, curve in curves.items():
         if curve:

@@ -17,7 +17,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from rlsar.errors import InputDataError
+from rlsar.errors import InputDataError, optional_import
 from rlsar.inventory.store import Inventory, TagRecord
 from rlsar.netaddr import is_loopback_host
 
@@ -47,6 +47,7 @@ def _tag_json(t: TagRecord) -> dict[str, Any]:
 
 def create_app(inventory: Inventory, *, token: str | None = None):
     """The web map's Starlette app over an open (read-only) inventory."""
+    optional_import("starlette", "the web map")
     from starlette.applications import Starlette
     from starlette.requests import Request
     from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, Response
@@ -133,8 +134,5 @@ def serve(inventory: Inventory, host: str, port: int, *, token: str | None) -> N
     """Serve the map until interrupted; beyond loopback a token is required."""
     if not is_loopback_host(host) and token is None:
         raise InputDataError(f"--bind {host}: serving beyond loopback needs --token-file")
-    try:
-        import uvicorn
-    except ImportError as exc:
-        raise InputDataError(f"the web map needs the web extra: pip install 'rlsar[web]' ({exc})") from None
+    uvicorn = optional_import("uvicorn", "the web map")
     uvicorn.run(create_app(inventory, token=token), host=host, port=port, log_level="warning")

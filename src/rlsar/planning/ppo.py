@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings, load_settings, settings_to_dict
-from rlsar.errors import ConfigError
+from rlsar.config.training import DEFAULT_SCENE_POOL
+from rlsar.errors import ConfigError, optional_import
 from rlsar.planner import PlannerState
 from rlsar.planning.observation import (
     N_TAGS,
@@ -35,16 +36,11 @@ from rlsar.workers import single_threaded_children
 
 SHIPPED_POLICY = Path(__file__).resolve().parent.parent / "data" / "policy.zip"
 MINIBATCH = 64  # thesis §4.2
-DEFAULT_SCENE_POOL = 256  # drawn scenes kept per training worker
 CHECKPOINTS = "checkpoints"  # folder of a training's intermediate policies, under its output
 
 
 def _sb3() -> Any:
-    try:
-        import stable_baselines3
-    except ImportError as exc:
-        raise ConfigError(f"PPO needs the rl extra: pip install 'rlsar[rl]' ({exc})") from None
-    return stable_baselines3
+    return optional_import("stable_baselines3", "PPO")
 
 
 def _make_env(scene: Scene | None, settings: Settings, max_steps: int, seed: int,
@@ -180,12 +176,10 @@ def warm_start(model: Any, path: str | Path) -> None:
 
 
 def _learning_curve(curve: list[tuple[int, float, float]], path: Path) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig = Figure(figsize=(6, 3.6))
+    ax = fig.subplots()
     if curve:
         steps, returns, _ = (np.array(c) for c in zip(*curve, strict=True))
         ax.plot(steps, returns, ".", ms=3, alpha=0.4, label="episode return")
@@ -197,7 +191,6 @@ def _learning_curve(curve: list[tuple[int, float, float]], path: Path) -> None:
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 @functools.lru_cache(maxsize=4)

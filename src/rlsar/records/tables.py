@@ -11,13 +11,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # pyarrow loads where files are read or written, not with the tables
+    import pyarrow as pa
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
-import pyarrow.csv as pacsv
-import pyarrow.parquet as pq
 
 from rlsar.errors import InputDataError
 from rlsar.records.files import atomic_path
@@ -227,6 +226,7 @@ def read_feedback(path: str | Path, *, text: bytes | None = None) -> Feedback:
 
 def write_reads(reads: Reads, path: str | Path) -> None:
     """Write a ``measurements`` table (CSV or Parquet by suffix), atomically."""
+    import pyarrow as pa
     table = pa.table({
         "t": reads.t, "epc": pa.array(reads.epc.tolist(), type=pa.string()),
         "rssi_dbm": reads.rssi_dbm, "phase_rad": reads.phase_rad,
@@ -237,6 +237,7 @@ def write_reads(reads: Reads, path: str | Path) -> None:
 
 def write_feedback(feedback: Feedback, path: str | Path) -> None:
     """Write a ``feedback`` table (CSV or Parquet by suffix), atomically."""
+    import pyarrow as pa
     _write_table(pa.table({"t": feedback.t, "x": feedback.x, "y": feedback.y}), Path(path))
 
 
@@ -254,6 +255,9 @@ def _read_table(
     optional: Sequence[str] = (),
     text: bytes | None = None,
 ) -> dict[str, np.ndarray]:
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
     wanted = [*required, *optional]
     try:
         if is_parquet(path):
@@ -294,6 +298,8 @@ def _text_column(path: Path, name: str, column: pa.Array, max_chars: int) -> np.
     The check runs on the Arrow column, before the fixed-width numpy copy, so
     memory stays proportional to the data and not to one hostile row.
     """
+    import pyarrow as pa
+    import pyarrow.compute as pc
     if pa.types.is_binary(column.type) or pa.types.is_large_binary(column.type):
         column = pc.cast(column, pa.string())
     elif not (pa.types.is_string(column.type) or pa.types.is_large_string(column.type)):
@@ -312,6 +318,8 @@ def _text_column(path: Path, name: str, column: pa.Array, max_chars: int) -> np.
 
 
 def _number_column(path: Path, name: str, column: pa.Array) -> np.ndarray:
+    import pyarrow as pa
+    import pyarrow.compute as pc
     if pa.types.is_string(column.type) or pa.types.is_large_string(column.type):
         try:
             numbers = pc.cast(column, pa.float64())
@@ -340,6 +348,8 @@ def _number_column(path: Path, name: str, column: pa.Array) -> np.ndarray:
 
 
 def _write_table(table: pa.Table, path: Path) -> None:
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
     with atomic_path(path) as tmp:
         if is_parquet(path):
             pq.write_table(table, tmp)

@@ -10,13 +10,14 @@ compartments under a board.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rlsar.config import Settings
 from rlsar.errors import ConfigError, InputDataError
-from rlsar.records import FurnitureBox, Scene, SceneTag
+from rlsar.records import FurnitureBox, Scene, SceneTag, read_scene
 from rlsar.sim.radio import Surface
 
 EPC_PREFIX = "E28068940000"  # 12 hex digits; a running number makes the other 12
@@ -246,3 +247,18 @@ def check_scene_in_region(scene: Scene, settings: Settings, source: str = "scene
             )
         if t.z >= settings.track.antenna_z:
             raise InputDataError(f"{source}: tag {i + 1} ({t.epc}) is not below the antenna plane")
+
+
+BUILTIN_SCENES = {"store": store_scene}
+
+
+def load_scene(name_or_path: str | Path) -> Scene:
+    """A scene file, or a built-in scene by name (``store``: the thesis store)."""
+    factory = BUILTIN_SCENES.get(str(name_or_path))
+    if factory is not None:
+        return factory()
+    path = Path(name_or_path)
+    if not path.exists():
+        raise InputDataError(
+            f"{path}: scene file not found (built-in scenes: {', '.join(BUILTIN_SCENES)})")
+    return read_scene(path)
