@@ -198,3 +198,26 @@ def test_a_plain_import_of_an_extras_library_is_the_same_one_line():
     assert isinstance(error, DependencyNotInstalled) and isinstance(error, RlsarError)
     assert "needs the server extra: pip install 'rlsar[server]'" in str(error)
     assert missing_dependency(ModuleNotFoundError("No module named 'x'", name="x")) is None
+
+
+def test_tests_mirror_the_package():
+    """tests/X/ tests src/rlsar/X/; a test at the top tests a top-level module (or the tree)."""
+    packages = {p.name for p in (SRC / "rlsar").iterdir() if (p / "__init__.py").exists()}
+    modules = {p.stem for p in (SRC / "rlsar").glob("*.py")}
+    tests = ROOT / "tests"
+    folders = {p.name for p in tests.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    assert folders <= packages, f"test folders with no package: {sorted(folders - packages)}"
+    loose = {p.stem.removeprefix("test_") for p in tests.glob("test_*.py")}
+    assert loose <= modules | {"house"}, f"top-level tests of no module: {sorted(loose - modules)}"
+
+
+def test_every_declared_marker_is_used():
+    import re
+    import tomllib
+
+    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]
+    names = {m.split(":")[0].strip() for m in declared["markers"]}
+    used = set()
+    for path in (ROOT / "tests").rglob("*.py"):
+        used |= set(re.findall(r"pytest\.mark\.(\w+)", path.read_text()))
+    assert names <= used, f"markers declared and never used: {sorted(names - used)}"

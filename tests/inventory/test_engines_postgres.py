@@ -85,7 +85,7 @@ def test_the_map_answers_503_in_json_at_once_while_the_database_is_down_and_reco
 
 
 def test_a_server_lost_mid_run_is_one_line_and_no_pool_chatter(own_server, capfd):
-    from tests.test_inventory import _estimate
+    from tests.inventory.test_store import _estimate
 
     inv = Inventory(own_server.new_database())
     run = inv.start_run("simulate")

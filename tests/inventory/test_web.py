@@ -21,7 +21,7 @@ AFTER = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 0.8, 1.6, 0.2)), ex
 
 def _two_runs(folder, db):
     """Two simulated runs on one track into ``db``; between them B2 was moved."""
-    calibrated = Path(__file__).resolve().parents[1] / "src" / "rlsar" / "data" / "calibrated.toml"
+    calibrated = Path(__file__).resolve().parents[2] / "src" / "rlsar" / "data" / "calibrated.toml"
     (folder / "site.toml").write_text(calibrated.read_text() +
                                       '\n[site]\nstore = "store-7"\ntrack = "aisle-3"\n')
     for name, scene in (("before", BEFORE), ("after", AFTER)):

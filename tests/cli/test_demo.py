@@ -7,6 +7,7 @@ from rlsar.cli import main
 pytest.importorskip("stable_baselines3")
 
 
+@pytest.mark.slow  # the whole demo: a simulated session, the twin and the figures
 def test_demo_localizes_the_store_with_the_shipped_policy(tmp_path, capsys):
     rc = main(["demo", "--out", str(tmp_path)])
     assert rc == 0
