@@ -21,14 +21,10 @@ test: $(VENV)/.installed
 	$(PY) -m pytest -q
 
 lint: $(VENV)/.installed
-	$(PY) -m ruff check src tests benchmarks
+	$(PY) -m ruff check src tests benchmarks tools
 
 bench: $(VENV)/.installed
-	$(PY) benchmarks/bench_hologram.py
-	$(PY) benchmarks/bench_localize.py
-	$(PY) benchmarks/bench_simulator.py
-	$(PY) benchmarks/bench_binning.py
-	$(PY) benchmarks/bench_env.py 600 10
+	$(PY) benchmarks/run_all.py out/bench
 
 clean:
 	rm -rf $(VENV) out

@@ -52,7 +52,7 @@ def kernel_rate(points: np.ndarray, rows: int = 20_000, repeat: int = 3) -> floa
 
 def main() -> None:
     steps = int(sys.argv[1]) if len(sys.argv) > 1 else 200
-    config = sys.argv[2] if len(sys.argv) > 2 else "benchmarks/across_worlds_shaped.toml"
+    config = sys.argv[2] if len(sys.argv) > 2 else "configs/across_worlds_shaped.toml"
     policy = sys.argv[3] if len(sys.argv) > 3 else str(SHIPPED_POLICY)
     settings = load_settings(config)
     env = ScanEnv(max_steps=20, scene_pool=8, settings=settings, worlds=TrainingWorlds(settings))

@@ -130,7 +130,7 @@ def test_geometry_that_cannot_localize_is_refused(table, needle):
 def test_the_benchmark_patience_config_is_the_realistic_preset_with_patience():
     from pathlib import Path
 
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "realistic_patience.toml"
+    path = Path(__file__).resolve().parents[2] / "configs" / "realistic_patience.toml"
     with_patience = load_settings(path)
     assert with_patience.convergence.patience == 4
     assert with_patience.replace("convergence", patience=0) == load_settings("realistic")

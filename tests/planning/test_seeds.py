@@ -17,7 +17,7 @@ from rlsar.experiments.selection import (
 from rlsar.sim.scene import evaluation_scenes
 
 SMALL_WORLDS = Path(__file__).resolve().parents[1] / "small_worlds.toml"  # cheap training worlds
-THESIS_WORLD = Path(__file__).resolve().parents[2] / "benchmarks" / "thesis_world.toml"
+THESIS_WORLD = Path(__file__).resolve().parents[2] / "configs" / "thesis_world.toml"
 
 
 def test_the_pick_is_the_least_distance_among_seeds_that_converge_every_tag():

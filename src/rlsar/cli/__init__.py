@@ -13,7 +13,14 @@ import sys
 
 import click
 
-from rlsar.cli import doctor, hardware, inventory, offline, simulation  # noqa: F401 - they register commands
+from rlsar.cli import (  # noqa: F401 - they register commands
+    calibrate,
+    doctor,
+    hardware,
+    inventory,
+    offline,
+    simulation,
+)
 from rlsar.cli.common import EXIT_BAD_INPUT, cli, one_line
 from rlsar.errors import RlsarError, missing_dependency
 

@@ -1,6 +1,6 @@
 """Planner tables of docs/results.md from several ``rlsar evaluate`` runs of one scene and config.
 
-    python benchmarks/planner_tables.py [--reference PLANNER] DIR[=NAME] [DIR[=NAME] ...]
+    python tools/planner_tables.py [--reference PLANNER] DIR[=NAME] [DIR[=NAME] ...]
 
 Every DIR holds a ``results.json`` (``=NAME`` renames its ``ppo`` planner, e.g.
 the runs of a policy made while it shipped, as ``ppo``); runs made with the same ``--seed`` share

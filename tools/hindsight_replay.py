@@ -1,6 +1,6 @@
 """Is the hindsight bound's plan good in itself, or only for the reader draws it searched with?
 
-    python benchmarks/hindsight_replay.py ROUND [ROUND ...]
+    python tools/hindsight_replay.py ROUND [ROUND ...]
 
 For each realistic random evaluation round (the scenes of ``rlsar evaluate
 --scene random --config realistic --seed 0``), the hindsight planner searches

@@ -1,6 +1,6 @@
 """Paired comparison of two planners on the same rounds: is a difference more than the rounds' noise?
 
-    python benchmarks/paired_rounds.py RESULTS_A.json[:PLANNER] RESULTS_B.json[:PLANNER]
+    python tools/paired_rounds.py RESULTS_A.json[:PLANNER] RESULTS_B.json[:PLANNER]
 
 Each argument is an ``rlsar evaluate`` results.json (and, when it holds
 several planners, the planner's name). Rounds of the same seed fly the same

@@ -1,6 +1,6 @@
 """Which of eq. 3.13's bounds keep tags open at the end of a round.
 
-    python benchmarks/open_tags.py CONFIG PLANNER [ROUNDS] [SEED]
+    python tools/open_tags.py CONFIG PLANNER [ROUNDS] [SEED]
 
 Flies PLANNER on ROUNDS random held-out scenes (the evaluation stream from
 SEED, default 50000) and, for every tag still open when the round ends,

@@ -1,6 +1,6 @@
 """How many tags a session finds, and how honest their regions are (issue "Every tag found").
 
-    python benchmarks/tags_found.py CONFIG PLANNERS [ROUNDS] [TAGS] [SIM]
+    python tools/tags_found.py CONFIG PLANNERS [ROUNDS] [TAGS] [SIM]
 
 Flies each planner of PLANNERS (comma-separated) on ROUNDS held-out random
 scenes (default 10; the evaluation stream from seed 50000, tags off the grid

@@ -1,6 +1,6 @@
 """Pick among trained policies by `rlsar train --seeds`' rule, e.g. a training's checkpoints.
 
-    python benchmarks/pick_policy.py OUT CONFIG ROUNDS [LABEL=]POLICY.zip ...
+    python tools/pick_policy.py OUT CONFIG ROUNDS [LABEL=]POLICY.zip ...
 
 Flies every policy on the held-out random scenes (the evaluation stream from
 seed 50000, which no training episode draws, their tag counts spread over

@@ -1,0 +1,57 @@
+"""``rlsar calibrate``: fit the settings the packaged configurations take from simulation."""
+
+from __future__ import annotations
+
+import click
+
+from rlsar.cli.common import cli
+
+
+@cli.group()
+def calibrate() -> None:
+    """Fit settings on held-out simulated sessions (docs/pipeline.md)."""
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(n.strip() for n in text.split(",") if n.strip())
+
+
+@calibrate.command()
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
+@click.option("--episodes", default=5, show_default=True, type=click.IntRange(min=1),
+              help="sessions per planner and tag count")
+@click.option("--level", default=0.95, show_default=True, type=click.FloatRange(0, 1, min_open=True,
+                                                                               max_open=True),
+              help="the share of located tag-steps the region is to hold")
+@click.option("--planners", default="random,spiral,greedy,ppo", show_default=True,
+              help="comma-separated planner names")
+@click.option("--tags", default="5,15,30,50", show_default=True,
+              help="comma-separated tag counts of the random scenes")
+@click.option("--bins", default=1, show_default=True, type=click.IntRange(min=1),
+              help="coherence bins, each with its own spread (region_coherence, region_sigmas)")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
+              help="processes")
+def region(config_path: str, episodes: int, level: float, planners: str, tags: str, bins: int,
+           workers: int) -> None:
+    """Fit [sar] region_sigma (or region_coherence and region_sigmas) and print the lines to use."""
+    from rlsar.config import load_settings
+    from rlsar.experiments.calibration import fit_region
+    from rlsar.planning.registry import make_planner
+
+    configured = load_settings(config_path).sar  # a bad config is refused before any session
+    names = _names(planners)
+    for name in names:
+        make_planner(name)  # an unknown planner is refused before any session
+    try:
+        counts = tuple(int(n) for n in _names(tags))
+    except ValueError:
+        raise click.BadParameter(f"{tags!r}: expected tag counts such as 5,15,30",
+                                 param_hint="--tags") from None
+    if not counts or min(counts) < 1:
+        raise click.BadParameter(f"{tags!r}: tag counts must be 1 or more", param_hint="--tags")
+    fit = fit_region(config_path, episodes=episodes, level=level, planners=names, tags=counts,
+                     bins=bins, workers=workers)
+    current = list(configured.region_sigmas) or configured.region_sigma
+    for line in fit.lines(str(current)):
+        click.echo(line)
