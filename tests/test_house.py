@@ -221,3 +221,41 @@ def test_every_declared_marker_is_used():
     for path in (ROOT / "tests").rglob("*.py"):
         used |= set(re.findall(r"pytest\.mark\.(\w+)", path.read_text()))
     assert names <= used, f"markers declared and never used: {sorted(names - used)}"
+
+
+def test_docs_stay_small_and_the_readme_short():
+    files = subprocess.run(["git", "ls-files", "docs"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split()
+    size = sum((ROOT / f).stat().st_size for f in files if (ROOT / f).is_file())
+    assert size < 5_000_000, f"tracked docs/ hold {size / 1e6:.1f} MB"
+    assert len((ROOT / "README.md").read_text().splitlines()) < 200
+    assert len((ROOT / "docs" / "results.md").read_text().splitlines()) <= 300
+
+
+def test_the_generated_results_tables_are_up_to_date():
+    import sys
+
+    done = subprocess.run([sys.executable, str(ROOT / "tools" / "results_summary.py"), "--check"],
+                          cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_the_readme_layout_names_every_module():
+    text = (ROOT / "README.md").read_text()
+    block = text.split("## Layout", 1)[1].split("```", 2)[1]
+    missing = []
+    for path in sorted((SRC / "rlsar").rglob("*.py")):
+        if path.name in ("__init__.py", "__main__.py"):
+            continue
+        if path.stem not in block:
+            missing.append(str(path.relative_to(SRC)))
+    assert not missing, f"the README's layout misses {missing}"
+
+
+def test_the_architecture_rooms_name_every_module():
+    text = (ROOT / "docs" / "architecture.md").read_text()
+    rooms = text.split("## The rooms", 1)[1].split("\n## ", 1)[0]
+    missing = [str(p.relative_to(SRC)) for p in sorted((SRC / "rlsar").rglob("*.py"))
+               if p.name not in ("__init__.py", "__main__.py")
+               and f"`{p.stem}`" not in rooms and f"`{p.stem}.py`" not in rooms]
+    assert not missing, f"docs/architecture.md's rooms miss {missing}"

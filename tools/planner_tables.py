@@ -1,4 +1,4 @@
-"""Planner tables of docs/results.md from several ``rlsar evaluate`` runs of one scene and config.
+"""Planner tables of docs/history.md from several ``rlsar evaluate`` runs of one scene and config.
 
     python tools/planner_tables.py [--reference PLANNER] DIR[=NAME] [DIR[=NAME] ...]
 

@@ -2,7 +2,7 @@
 
 The hindsight bound shows that where to scan is worth most under realistic
 radio, and that its plans hold for reader draws it never saw
-(docs/results.md). This planner asks the same question with what a real
+(docs/history.md). This planner asks the same question with what a real
 session knows: before each step it puts every open tag where the localizer
 now estimates it, simulates a scan to each candidate setpoint with the
 session's reader model (:class:`~rlsar.sim.scanner.SimScanner` on that

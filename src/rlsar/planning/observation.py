@@ -11,7 +11,7 @@ each is from eq. 3.13's bounds on the box that decides convergence
 (q_x, q_y, q_z, q_dop), q = log2(size / bound) / 3 capped to [−1, 1], so
 0 is the bound, −1 an eighth of it and 1 eight times it. The thesis' c_x,
 c_y say nothing of the height, which is what keeps most open tags open in
-the realistic preset (docs/results.md). Every entry lies in [−1, 1]:
+the realistic preset (docs/history.md). Every entry lies in [−1, 1]:
 
 - positions x, y (estimates and antenna) map the track bounds onto [−1, 1];
 - c_x, c_y are divided by the region's extent and capped at 1 (∞ → 1);
