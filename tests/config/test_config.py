@@ -48,8 +48,8 @@ def test_partial_file_keeps_other_defaults(tmp_path):
          "sar.region_sigmas"),
         ("[sar]\nrefine = true\nregion_coherence = [0.7, 0.5]\nregion_sigmas = [1.0, 1.0, 1.0]\n",
          "sar.region_coherence"),
-        ("[sar]\nregion_box = \"lobes\"\n", "sar.region_box"),
-        ("[sar]\ncombine = \"coherent\"\n", "sar.combine"),
+        ('extends = "thesis"\n[sar]\nregion_box = "lobes"\n', "sar.region_box"),
+        ('extends = "thesis"\n[sar]\ncombine = "coherent"\n', "sar.combine"),
         ("[sar]\nrefine_candidates = 0\n", "sar.refine_candidates"),
         ("[sar]\nfloor_reflection = 0.9\n", "sar.floor_reflection"),
         ("[region]\nfloor_z = 0.5\n", "region.floor_z"),
@@ -134,3 +134,55 @@ def test_the_benchmark_patience_config_is_the_realistic_preset_with_patience():
     with_patience = load_settings(path)
     assert with_patience.convergence.patience == 4
     assert with_patience.replace("convergence", patience=0) == load_settings("realistic")
+
+
+def test_a_file_that_names_no_base_builds_on_the_default_every_command_uses(tmp_path):
+    site = tmp_path / "site.toml"
+    site.write_text('[site]\nstore = "store-7"\ntrack = "aisle-3"\n')
+    settings = load_settings(site)
+    calibrated = load_settings("calibrated")
+    assert settings.site.store == "store-7"
+    assert settings.replace("site", store="default", track="default") == calibrated
+    thesis = tmp_path / "thesis.toml"
+    thesis.write_text('extends = "thesis"\n[site]\nstore = "store-7"\n')
+    assert load_settings(thesis).convergence == load_settings("thesis").convergence
+
+
+def test_extends_follows_a_chain_of_files_relative_to_each(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "base.toml").write_text('extends = "realistic"\n[sim]\nread_rate_hz = 200\n')
+    top = tmp_path / "top.toml"
+    top.write_text('extends = "sub/base.toml"\n[convergence]\npatience = 3\n')
+    settings = load_settings(top)
+    assert settings.sim.preset == "realistic" and settings.sim.hopping
+    assert settings.sim.read_rate_hz == 200.0 and settings.convergence.patience == 3
+
+
+@pytest.mark.parametrize(("files", "needle"), [
+    ({"a.toml": 'extends = "b.toml"\n', "b.toml": 'extends = "a.toml"\n'}, "extends itself"),
+    ({"a.toml": "extends = 3\n"}, "extends must name a configuration"),
+    ({"a.toml": 'extends = "realstic"\n'},
+     "realstic: configuration file not found (built-in configurations: thesis, calibrated, "
+     "realistic)"),
+    ({"a.toml": 'extends = "b.toml"\n', "b.toml": "[grid]\ndx = -1\n"}, "b.toml: grid.dx"),
+])
+def test_a_bad_chain_is_one_line_naming_the_file(tmp_path, files, needle):
+    for name, text in files.items():
+        (tmp_path / name).write_text(text)
+    with pytest.raises(ConfigError) as info:
+        load_settings(tmp_path / "a.toml")
+    assert needle in str(info.value) and "\n" not in str(info.value), str(info.value)
+
+
+def test_config_show_prints_every_value_with_where_it_came_from(tmp_path, capsys):
+    from rlsar.cli import main
+
+    site = tmp_path / "site.toml"
+    site.write_text('[site]\nstore = "store-7"\n')
+    assert main(["config", "show", "--config", str(site)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"# {site}: thesis -> calibrated -> {site}")
+    assert f'store = "store-7"  # {site}' in out
+    assert "dop = 0.1  # calibrated" in out and "antenna_z = 2.4  # default" in out
+    assert main(["config", "show", "--config", "realistic"]) == 0
+    assert "hopping = true  # realistic (its preset)" in capsys.readouterr().out

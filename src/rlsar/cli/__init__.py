@@ -15,6 +15,7 @@ import click
 
 from rlsar.cli import (  # noqa: F401 - they register commands
     calibrate,
+    configuration,
     doctor,
     hardware,
     inventory,

@@ -17,15 +17,17 @@ from rlsar.records import ScanLog, path_length_m, read_feedback, read_reads, wri
               help="measurements table (CSV or Parquet)")
 @click.option("--feedback", "-f", required=True, type=click.Path(path_type=Path),
               help="feedback table (CSV or Parquet)")
-@click.option("--config", "config_path", type=click.Path(path_type=Path), help="TOML settings")
+@click.option("--config", "config_path", default="thesis", show_default=True,
+              help="TOML settings (a file that extends nothing builds on thesis here), or a "
+                   "built-in name (thesis, calibrated, realistic)")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @output_options
-def localize(measurements: Path, feedback: Path, config_path: Path | None,
+def localize(measurements: Path, feedback: Path, config_path: str,
              targets: str | None, json_out: str, twin_path: Path | None, twin_live: bool,
              cloud_path: Path | None, camera: bool, no_db: bool, db_path: str | None) -> None:
     """Localize every target tag in recorded logs (thesis §3.2)."""
-    settings = load_settings(config_path)
+    settings = load_settings(config_path, base="thesis")
     target_list = parse_targets(targets)
     log = ScanLog(read_feedback(feedback), read_reads(measurements))
     outputs = SessionOutputs(settings, None, twin_path=twin_path, twin_live=twin_live, db_path=db_path,

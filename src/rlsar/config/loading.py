@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, get_type_hints
 
@@ -16,30 +18,106 @@ from rlsar.limits import MAX_SETTING
 PACKAGED_CONFIGS = ("calibrated", "realistic")  # data/NAME.toml, given by name instead of a path
 
 
-def load_settings(path: str | Path | None = None) -> Settings:
-    """Read a TOML configuration file; ``None`` or ``"thesis"`` gives the thesis defaults.
+DEFAULT_CONFIG = "calibrated"  # what a command uses without --config, and what a file builds on
+BUILT_IN_CONFIGS = ("thesis", *PACKAGED_CONFIGS)
+DATA = Path(__file__).resolve().parent.parent / "data"
 
-    ``"calibrated"`` is the packaged simulator calibration (``data/calibrated.toml``,
-    docs/calibration.md): the thesis defaults with a DoP bound the simulated
-    read rate can reach and the region as the box of eq. 3.13. ``"realistic"``
-    (``data/realistic.toml``) is the same for a frequency-hopping reader in
-    the realistic simulator preset.
+
+@dataclass(frozen=True)
+class Layer:
+    """One configuration in a chain: where it came from and its parsed tables."""
+
+    source: str  # a built-in name or the file's path
+    table: dict[str, Any]
+
+
+def load_settings(path: str | Path | None = None, *, base: str = DEFAULT_CONFIG) -> Settings:
+    """The settings of a configuration: a built-in name or a TOML file, over what it extends.
+
+    ``None`` or ``"thesis"`` gives the thesis defaults. ``"calibrated"`` is the
+    packaged simulator calibration (``data/calibrated.toml``, docs/calibration.md):
+    the thesis defaults with a DoP bound the simulated read rate can reach and
+    the region as the box of eq. 3.13; ``"realistic"`` the same for a
+    frequency-hopping reader in the realistic simulator preset. A file names
+    what it builds on with a top-level ``extends`` (a built-in name or a path,
+    relative to the file); a file that names nothing builds on ``base``, the
+    configuration its command uses without ``--config`` (:data:`DEFAULT_CONFIG`
+    for every command but ``localize``, whose default is ``thesis``).
 
     Raises:
-        ConfigError: the file is unreadable, or a key is unknown, mistyped or out of range.
+        ConfigError: a file is missing or unreadable, a key is unknown, mistyped or
+            out of range, or the chain of ``extends`` loops.
     """
-    if path is None or str(path) == "thesis":
-        settings = Settings()
+    return settings_with_sources(path, base=base)[0]
+
+
+def settings_with_sources(path: str | Path | None = None, *,
+                          base: str = DEFAULT_CONFIG) -> tuple[Settings, dict[str, str]]:
+    """The settings and, for every ``section.key`` a layer set, the layer that set it last."""
+    settings, sources = Settings(), {}
+    layers = config_layers(path, base=base) if path is not None else []
+    for layer in layers:
+        try:
+            settings = _apply(settings, layer.table)
+        except ConfigError as exc:
+            raise ConfigError(f"{layer.source}: {exc}") from None
+        sources.update({f"{name}.{key}": layer.source
+                        for name, values in layer.table.items() for key in values})
+        given = layer.table.get("sim", {})
+        implied = SimConfig.preset_defaults({"preset": given.get("preset")}).keys() - {"preset"}
+        sources.update({f"sim.{key}": f"{layer.source} (its preset)" for key in implied
+                        if key not in given})
+    try:
         settings.check()
-        return settings
-    if str(path) in PACKAGED_CONFIGS:
-        path = Path(__file__).resolve().parent.parent / "data" / f"{path}.toml"
-    path = Path(path)
+    except ConfigError as exc:  # named by the layer that set the key the message starts with
+        if not layers:
+            raise
+        key = re.match(r"[a-z_]+\.[a-z_]+", str(exc))
+        where = sources.get(key.group(0), layers[-1].source) if key else layers[-1].source
+        raise ConfigError(f"{where}: {exc}") from None
+    return settings, sources
+
+
+def config_layers(name_or_path: str | Path, *, base: str = DEFAULT_CONFIG) -> list[Layer]:
+    """The configurations from the bottom of the ``extends`` chain up to this one (thesis excluded)."""
+    chain: list[Layer] = []
+    seen: list[str] = []
+    current: str | Path = name_or_path
+    relative_to = Path.cwd()
+    while str(current) != "thesis":
+        path, default_base = _locate(current, relative_to, base)
+        key = str(path.resolve())
+        if key in seen:
+            raise ConfigError(f"{path}: extends itself ({' -> '.join([*seen, key])})")
+        seen.append(key)
+        table = _read_toml(path)
+        parent = table.pop("extends", default_base)
+        if not isinstance(parent, str) or not parent:
+            raise ConfigError(f"{path}: extends must name a configuration (a built-in name: "
+                              f"{', '.join(BUILT_IN_CONFIGS)}, or a file), got {shown(parent)}")
+        source = str(current) if str(current) in PACKAGED_CONFIGS else str(path)
+        chain.append(Layer(source, table))
+        current, relative_to = parent, path.parent
+    return chain[::-1]
+
+
+def _locate(name: str | Path, relative_to: Path, base: str) -> tuple[Path, str]:
+    """A configuration's file and the base it takes when it names none."""
+    if str(name) in PACKAGED_CONFIGS:
+        return DATA / f"{name}.toml", "thesis"
+    path = Path(name)
+    if not path.is_absolute():
+        path = relative_to / path
+    if not path.exists():
+        raise ConfigError(f"{name}: configuration file not found (built-in configurations: "
+                          f"{', '.join(BUILT_IN_CONFIGS)})")
+    return path, base
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
     try:
         with path.open("rb") as fh:
-            table = tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: configuration file not found") from None
+            return tomllib.load(fh)
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read configuration ({exc.strerror})") from None
     except tomllib.TOMLDecodeError as exc:
@@ -47,26 +125,26 @@ def load_settings(path: str | Path | None = None) -> Settings:
     except (ValueError, RecursionError):  # an integer of 4,300+ digits, arrays nested too deep
         raise ConfigError(f"{path}: not a usable configuration (a number too long to read or "
                           f"arrays nested too deep)") from None
-    try:
-        return settings_from_dict(table)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
 
 
 def settings_from_dict(table: dict[str, Any]) -> Settings:
-    """Build validated :class:`Settings` from a parsed TOML table."""
-    sections = {f.name: f for f in dataclasses.fields(Settings)}
+    """Build validated :class:`Settings` from a parsed TOML table over the thesis defaults."""
+    settings = _apply(Settings(), table)
+    settings.check()
+    return settings
+
+
+def _apply(base: Settings, table: dict[str, Any]) -> Settings:
+    """``base`` with the keys of ``table`` set (unchecked: a chain is checked once, at its top)."""
+    sections = {f.name for f in dataclasses.fields(Settings)}
     built: dict[str, Any] = {}
     for name, values in table.items():
         if name not in sections:
-            raise ConfigError(f"unknown section [{name}] (known: {', '.join(sections)})")
+            raise ConfigError(f"unknown section [{name}] (known: {', '.join(sorted(sections))})")
         if not isinstance(values, dict):
             raise ConfigError(f"{name}: expected a [{name}] table")
-        cls = sections[name].default_factory  # type: ignore[misc]
-        built[name] = _section_from_dict(name, cls, values)
-    settings = Settings(**built)
-    settings.check()
-    return settings
+        built[name] = _section_from_dict(name, getattr(base, name), values)
+    return dataclasses.replace(base, **built)
 
 
 def settings_to_dict(settings: Settings) -> dict[str, dict[str, Any]]:
@@ -78,7 +156,8 @@ def settings_to_dict(settings: Settings) -> dict[str, dict[str, Any]]:
     }
 
 
-def _section_from_dict(section: str, cls: type, values: dict[str, Any]) -> Any:
+def _section_from_dict(section: str, base: Any, values: dict[str, Any]) -> Any:
+    cls = type(base)
     hints = get_type_hints(cls)
     known = {f.name for f in dataclasses.fields(cls)}
     kwargs: dict[str, Any] = {}
@@ -89,7 +168,7 @@ def _section_from_dict(section: str, cls: type, values: dict[str, Any]) -> Any:
         kwargs[key] = _coerce(name, hints[key], value)
     if cls is SimConfig:  # a preset implies keys the file did not give
         kwargs = SimConfig.preset_defaults(kwargs)
-    return cls(**kwargs)
+    return dataclasses.replace(base, **kwargs)
 
 
 def _coerce(name: str, hint: Any, value: Any) -> Any:
