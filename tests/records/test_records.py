@@ -126,6 +126,12 @@ def test_bad_furniture_is_named(furniture, message):
         ({"tags": [], "track": {"antenna_z": 1e300}}, "track: antenna_z = 1e.300 m is beyond"),
         ({"tags": [], "furniture": [{"x": [0, 1e300], "y": [0, 1], "z": [0, 1]}]},
          "furniture 1: x = 1e.300 m is beyond"),
+        ({"tags": [], "trak": {"x": [0, 3]}}, "key 'trak' is not a scene key: did you mean 'track'?"),
+        ({"tags": [{"epc": "A", "x": 1, "y": 1, "z": 0.5, "Z": 0.7}]},
+         "tag 1: key 'Z' is not a scene key: did you mean 'z'?"),
+        ({"tags": [], "track": {"antena_z": 2.4}}, "track: key 'antena_z' .* did you mean 'antenna_z'"),
+        ({"tags": [], "furniture": [{"kind": "shlef", "x": [0, 1], "y": [0, 1], "z": [0, 1]}]},
+         "furniture 1: kind 'shlef' is not a furniture kind \\(known: shelf, rack, sofa"),
     ],
 )
 def test_bad_scene(data, needle):
@@ -155,3 +161,9 @@ def test_a_scene_whose_region_is_too_big_for_the_budget_is_named_by_its_file():
     with pytest.raises(InputDataError, match=r"^big.json: with this scene's track and region, grid"
                                              r".dx, dy, dz over the region: 72,901,620,009 voxels"):
         settings_for_scene(Settings(), scene)
+
+
+def test_extra_scene_keys_that_are_no_typo_are_kept():
+    scene = scene_from_dict({"tags": [{"epc": "A", "x": 1, "y": 1, "z": 0.5}], "reflectors": [1],
+                             "materials": {"floor": "tile"}}, "s.json")
+    assert scene.extra == {"reflectors": [1], "materials": {"floor": "tile"}}

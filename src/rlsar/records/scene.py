@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,22 @@ class FurnitureBox:
 
 
 SOFA_SEAT_M = 0.45  # [m] height of a sofa's seat, where its tags lie
+FURNITURE_KINDS = ("shelf", "rack", "sofa", "table", "counter", "other")  # "" too: no kind given
+SCENE_KEYS = ("tags", "track", "region", "furniture", "name", "items")
+TAG_KEYS = ("epc", "x", "y", "z", "los", "label")
+FURNITURE_KEYS = ("kind", "name", "x", "y", "z", "levels")
+
+
+def _refuse_near_misses(path: Path, where: str, given: Any, known: tuple[str, ...]) -> None:
+    """Refuse a key that is a typo of a known one ("trak", "Z"); other extra keys are kept."""
+    for key in given:
+        if key in known or not isinstance(key, str):
+            continue
+        close = [k for k in known if k.lower() == key.lower()] or \
+            difflib.get_close_matches(key, known, n=1, cutoff=0.75)
+        if close:
+            raise InputDataError(f"{path}: {where}key {key!r} is not a scene key: did you mean "
+                                 f"{close[0]!r}? (known: {', '.join(known)})")
 
 
 @dataclass(frozen=True)
@@ -98,6 +115,7 @@ def _tags(path: Path, items: list[Any]) -> tuple[SceneTag, ...]:
         where = f"tag {i + 1}"
         if not isinstance(item, dict):
             raise InputDataError(f"{path}: {where}: expected an object")
+        _refuse_near_misses(path, f"{where}: ", item, TAG_KEYS)
         epc = item.get("epc")
         if not isinstance(epc, str) or not epc.strip():
             raise InputDataError(f"{path}: {where}: epc is missing or empty")
@@ -126,9 +144,13 @@ def _furniture(path: Path, items: Any) -> tuple[FurnitureBox, ...]:
         for key in ("x", "y", "z"):
             if key not in item:
                 raise InputDataError(f"{path}: {where}: missing key {key}")
+        _refuse_near_misses(path, f"{where}: ", item, FURNITURE_KEYS)
         for key in ("kind", "name"):
             if not isinstance(item.get(key, ""), str):
                 raise InputDataError(f"{path}: {where}: {key} must be text")
+        if item.get("kind", "") not in ("", *FURNITURE_KINDS):
+            raise InputDataError(f"{path}: {where}: kind {item['kind']!r} is not a furniture kind "
+                                 f"(known: {', '.join(FURNITURE_KINDS)})")
         levels = item.get("levels", [])
         if not isinstance(levels, list):
             raise InputDataError(f"{path}: {where}: levels must be a list of heights")
@@ -144,6 +166,7 @@ def scene_from_dict(data: Any, path: Path | str = "scene") -> Scene:
     path = Path(path)
     if not isinstance(data, dict) or not isinstance(data.get("tags"), list):
         raise InputDataError(f"{path}: a scene is an object with a list of tags")
+    _refuse_near_misses(path, "", data, SCENE_KEYS)
     tags = _tags(path, data["tags"])
     bounds: dict[str, dict[str, Any] | None] = {}
     for section, keys in (("track", ("x", "y")), ("region", ("x", "y", "z"))):
@@ -153,6 +176,8 @@ def scene_from_dict(data: Any, path: Path | str = "scene") -> Scene:
             continue
         if not isinstance(value, dict):
             raise InputDataError(f"{path}: {section} must be an object")
+        _refuse_near_misses(path, f"{section}: ", value,
+                            (*keys, "antenna_z") if section == "track" else keys)
         for key in keys:
             if key in value:
                 _span(path, section, key, value[key])
