@@ -259,3 +259,11 @@ def test_the_architecture_rooms_name_every_module():
                if p.name not in ("__init__.py", "__main__.py")
                and f"`{p.stem}`" not in rooms and f"`{p.stem}.py`" not in rooms]
     assert not missing, f"docs/architecture.md's rooms miss {missing}"
+
+
+def test_the_planner_names_the_help_lists_are_the_registry_s():
+    from rlsar.planner import PLANNER_HELP, PLANNER_NAMES
+    from rlsar.planning.registry import planner_names
+
+    assert sorted(PLANNER_NAMES) == planner_names()
+    assert all(name in PLANNER_HELP for name in PLANNER_NAMES)

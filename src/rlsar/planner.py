@@ -16,6 +16,9 @@ from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.sar.estimate import TagEstimate
 
 MIN_SCAN_M = 0.5  # [m] scans shorter than this are penalised (thesis eq. 3.16)
+PLANNER_NAMES = ("ppo", "greedy", "info", "lookahead", "random", "spiral", "hindsight")  # registry's
+PLANNER_HELP = ("ppo (the shipped policy; ppo:POLICY.zip for another), greedy (or info), lookahead, "
+                "random, spiral, hindsight (the bound; simulation only)")
 
 
 @dataclass(frozen=True)

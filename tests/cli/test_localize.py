@@ -137,3 +137,4 @@ def test_replay_of_a_folder_cut_off_mid_write_keeps_every_complete_row(logs):
     complete_rows = whole.count(b"\n") - 2  # the header and the cut row are not reads
     reads = sum(t["reads"] for t in json.loads(out.read_text())["tags"])
     assert reads == complete_rows
+

@@ -90,3 +90,23 @@ def test_the_scan_prints_the_channel_offsets_as_config_lines():
     error = np.angle(np.exp(2j * (printed - expected))) / 2  # π-ambiguous: offsets modulo π
     # the floor bounce's phase changes across the band too: a single tag's table is good to ~0.1 rad
     assert np.sqrt(np.mean(error**2)) < 0.15 and np.abs(error).max() < 0.35, error
+
+
+def test_doctor_with_the_track_alone_checks_the_track(capsys):
+    from rlsar.cli import main
+
+    assert main(["doctor", "--track", "emulator?scale=10"]) == 0
+    out = capsys.readouterr().out
+    assert "state Idle" in out and "reader:" not in out and out.strip().endswith(
+        "track ready (no reader checked)")
+    assert main(["doctor", "--track", "emulator?scale=10", "--scan"]) == 2
+    assert "--scan needs --reader" in capsys.readouterr().err
+
+
+def test_a_track_longer_than_the_travel_is_told_the_setting_to_send():
+    from rlsar.config import TrackConfig
+    from rlsar.devices.grbl_board import BoardSettings
+
+    board = BoardSettings({"$130": "3000.000", "$131": "2000.000"})
+    (problem,) = board.problems(TrackConfig(x=(0.0, 3.5)))
+    assert "send $130=3500 (the track's 3.5 m) or more" in problem, problem

@@ -25,7 +25,7 @@ def _names(text: str) -> tuple[str, ...]:
                                                                                max_open=True),
               help="the share of located tag-steps the region is to hold")
 @click.option("--planners", default="random,spiral,greedy,ppo", show_default=True,
-              help="comma-separated planner names")
+              help="comma-separated planners: ppo, greedy, lookahead, random, spiral")
 @click.option("--tags", default="5,15,30,50", show_default=True,
               help="comma-separated tag counts of the random scenes")
 @click.option("--bins", default=1, show_default=True, type=click.IntRange(min=1),

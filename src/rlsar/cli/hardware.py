@@ -60,8 +60,10 @@ def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,
               help="grbl port: serial:///dev/ttyACM0?baud=115200, a pyserial URL, or emulator")
 @click.option("--reader", "reader_url", required=True, help="sim, tmr:///dev/…, or llrp://host")
 @click.option("--scene", "scene_path", help="scene for --reader sim")
-@click.option("--config", "config_path", default="calibrated", show_default=True)
-@click.option("--bind", default="tcp://127.0.0.1:5555", show_default=True)
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
+@click.option("--bind", default="tcp://127.0.0.1:5555", show_default=True,
+              help="ZeroMQ endpoint to serve on (beyond loopback needs --keys)")
 @click.option("--keys", "keys_dir", type=click.Path(path_type=Path),
               help="CurveZMQ key folder (rlsar keys); required beyond loopback")
 @click.option("--record", type=click.Path(path_type=Path), help="folder for every row, on the edge")
@@ -108,14 +110,17 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
 @click.option("--track", "track_url", help="a local grbl port (instead of --edge)")
 @click.option("--reader", "reader_url", help="a local reader (with --track)")
 @click.option("--scene", "scene_path", help="scene: the sim reader's tags, and truth for errors")
-@click.option("--planner", default="greedy", show_default=True)
+@click.option("--planner", default="greedy", show_default=True,
+              help="planner: ppo (the shipped policy; ppo:POLICY.zip for another), greedy, "
+                   "lookahead, random, spiral (hindsight needs the simulator)")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
 @max_steps_option()
 @click.option("--record", type=click.Path(path_type=Path), help="folder for every row, as it arrives")
-@click.option("--config", "config_path", default="calibrated", show_default=True)
-@click.option("--seed", default=0, type=int)
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
+@click.option("--seed", default=0, show_default=True, type=int, help="random seed of the planner")
 @click.option("--timeout", "timeout_s", default=5.0, show_default=True, help="edge silence [s]")
-@click.option("--json", "json_out", required=True)
+@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @output_options
 def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
         reader_url: str | None, scene_path: str | None, planner: str, targets: str | None,

@@ -68,9 +68,10 @@ def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -
 
 @cli.command()
 @click.argument("directory", type=click.Path(path_type=Path))
-@click.option("--config", "config_path", default="calibrated", show_default=True)
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
-@click.option("--json", "json_out", required=True)
+@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @output_options
 def replay(directory: Path, config_path: str, targets: str | None, json_out: str,
            twin_path: Path | None, twin_live: bool, cloud_path: Path | None, camera: bool,

@@ -10,6 +10,7 @@ import click
 from rlsar.cli.common import SessionOutputs, cli, echo_progress, max_steps_option, output_options
 from rlsar.config import load_settings
 from rlsar.config.training import DEFAULT_SCENE_POOL
+from rlsar.planner import PLANNER_HELP
 from rlsar.records import write_json
 
 
@@ -17,7 +18,7 @@ from rlsar.records import write_json
 @click.option("--scene", "scene_path", required=True,
               help="scene.json, or a built-in scene name (store)")
 @click.option("--planner", default="ppo", show_default=True,
-              help="planner name (default: the shipped PPO policy)")
+              help=f"planner: {PLANNER_HELP}")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed")
 @max_steps_option()
 @click.option("--record", type=click.Path(path_type=Path),
@@ -61,8 +62,9 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
 @click.option("--tags", "n_tags", type=click.IntRange(min=1),
               help="tags of each random scene (with --scene random; default 15)")
 @click.option("--planners", default="random,spiral", show_default=True,
-              help="comma-separated planner names")
-@click.option("--rounds", default=30, show_default=True, type=click.IntRange(min=1))
+              help=f"comma-separated planners: {PLANNER_HELP}")
+@click.option("--rounds", default=30, show_default=True, type=click.IntRange(min=1),
+              help="rounds (episodes) per planner")
 @click.option("--seed", default=0, show_default=True, type=int, help="seed of the first round")
 @max_steps_option()
 @click.option("--config", "config_path", default="calibrated", show_default=True,
@@ -108,8 +110,8 @@ def evaluate(scene_path: str, n_tags: int | None, planners: str, rounds: int, se
 @click.option("--out", default="out/demo", show_default=True, type=click.Path(path_type=Path),
               help="folder for the results")
 @click.option("--planner", default="ppo", show_default=True,
-              help="planner name (default: the shipped PPO policy)")
-@click.option("--seed", default=1, show_default=True, type=int)
+              help=f"planner: {PLANNER_HELP}")
+@click.option("--seed", default=0, show_default=True, type=int, help="random seed")
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--db", "db_path", help="inventory: a SQLite file or postgresql://… URL "
@@ -140,14 +142,17 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
     draw_map(out / "map.png", episode.settings, episode.result.estimates, flown, scene,
              title=f"thesis store, planner {planner}: {result['total_distance_m']:.1f} m")
     click.echo("")
-    click.echo(f"{'EPC':<26}{'LoS':>5}{'x':>7}{'y':>7}{'z':>7}{'error':>8}  converged")
+    click.echo(f"{'EPC':<26}{'LoS':>5}{'x [m]':>8}{'y [m]':>8}{'z [m]':>8}{'error [m]':>11}"
+               f"  converged")
     for t in result["tags"]:
         err = "-" if t["error_m"] is None else f"{t['error_m']:.3f}"
         pos = [("-" if t[k] is None else f"{t[k]:.2f}") for k in "xyz"]
-        click.echo(f"{t['epc']:<26}{'yes' if t['los'] else 'no':>5}{pos[0]:>7}{pos[1]:>7}"
-                   f"{pos[2]:>7}{err:>8}  {'yes' if t['converged'] else 'no'}")
+        click.echo(f"{t['epc']:<26}{'yes' if t['los'] else 'no':>5}{pos[0]:>8}{pos[1]:>8}"
+                   f"{pos[2]:>8}{err:>11}  {'yes' if t['converged'] else 'no'}")
     errs = [t["error_m"] for t in result["tags"] if t["error_m"] is not None]
-    click.echo(f"\ndistance {result['total_distance_m']:.2f} m in {result['steps']} steps after "
+    steps = result["steps"]
+    click.echo(f"\ndistance {result['total_distance_m']:.2f} m in {steps} "
+               f"{'step' if steps == 1 else 'steps'} after "
                f"tau_init; {sum(t['converged'] for t in result['tags'])}/{len(result['tags'])} "
                f"converged; mean 3D error {sum(errs) / max(1, len(errs)):.3f} m")
     inventory = "" if db_path else "inventory.sqlite and "
@@ -163,12 +168,13 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
 @click.option("--timesteps", default=150_000, show_default=True, type=click.IntRange(min=1),
               help="environment interactions (thesis §4.2)")
 @click.option("--envs", type=click.IntRange(min=1), help="parallel environments (default: cores)")
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--seed", default=0, show_default=True, type=int, help="random seed")
 @click.option("--scene", "scene_path", help="train on one scene (default: a random scene per episode)")
 @max_steps_option(1)
 @click.option("--scene-pool", default=DEFAULT_SCENE_POOL, show_default=True, type=click.IntRange(min=0),
               help="drawn scenes kept with their tau_init scan, per worker (0: scan every episode)")
-@click.option("--config", "config_path", default="calibrated", show_default=True)
+@click.option("--config", "config_path", default="calibrated", show_default=True,
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--seeds", default=1, show_default=True, type=click.IntRange(min=1),
               help="train this many seeds (seed, seed+1, …) and keep the best on held-out scenes")
 @click.option("--held-out-rounds", default=10, show_default=True, type=click.IntRange(min=1),

@@ -228,7 +228,10 @@ class GrblTrack:
                 self._write(b"\x18")  # a reset is the only way to stop a homing cycle
                 raise GrblError(f"grbl: homing ($H) did not finish within {timeout:.0f} s; the cycle "
                                 f"was reset (check the limit switches and $23/$24/$25/$27)") from None
-            raise GrblError(f"grbl: homing ($H) failed: {exc}") from None
+            raise GrblError(f"grbl: homing ($H) failed: {exc}; check that the limit switches are "
+                            f"wired and closed at the ends ($5 inverts them, $23 sets the homing "
+                            f"direction), unlock with $X and home again with $H, or set "
+                            f"track.home = false to scan without homing") from None
 
     def _work_offset(self) -> tuple[float, float, float]:
         """The work offset in force after a reset, WCO = G54 + G92 [mm], from ``$#``.

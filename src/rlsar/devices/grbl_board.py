@@ -69,8 +69,10 @@ class BoardSettings:
             m_lo, m_hi = self.machine_space_m(i)
             origin = track.machine_origin[i]
             if lo + origin < m_lo - 1e-9 or hi + origin > m_hi + 1e-9:
+                needed_mm = 1000.0 * (hi - lo)
                 hint = (f"set track.machine_origin {axis} to {m_lo - lo:g}" if hi - lo <= m_hi - m_lo
-                        else f"raise {key}")
+                        else f"send {key}={needed_mm:.0f} (the track's {hi - lo:g} m) or more, "
+                             f"if the axis travels that far")
                 homed = ", negative after homing ($22=1)" if m_lo < 0 else ""
                 yield (
                     f"track.{axis} [{lo:g}, {hi:g}] m with track.machine_origin {axis} = {origin:g} m "
