@@ -1,10 +1,7 @@
-import shutil
-import tempfile
-from pathlib import Path
 
 import pytest
 
-from tests.postgres import PostgresServer
+from tests.postgres import throwaway_server
 
 
 @pytest.fixture(autouse=True)
@@ -16,19 +13,7 @@ def _private_inventory(tmp_path, monkeypatch):
 @pytest.fixture(scope="session")
 def postgres_server():
     """One real PostgreSQL server for the session; skips, with the reason, when none can start."""
-    try:
-        import psycopg  # noqa: F401 - the postgres extra
-    except ImportError as exc:
-        pytest.skip(f"psycopg is not installed ({exc})")
-    folder = Path(tempfile.mkdtemp(prefix="rlsar-pg-"))  # not under pytest's 0700 root: the server
-    try:                                                 # runs as the postgres user
-        server = PostgresServer(folder)
-    except (RuntimeError, OSError) as exc:
-        shutil.rmtree(folder, ignore_errors=True)
-        pytest.skip(f"no PostgreSQL server could start here: {exc}")
-    yield server
-    server.stop()
-    shutil.rmtree(folder, ignore_errors=True)
+    yield from throwaway_server("rlsar-pg-")
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])

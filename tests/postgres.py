@@ -11,6 +11,7 @@ import os
 import shutil
 import socket
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -91,3 +92,25 @@ class PostgresServer:
         """Stop the server (fast shutdown)."""
         subprocess.run(self._as + [self._pg_ctl, "-D", str(self.data), "-m", "fast", "stop"],
                        capture_output=True, timeout=60)
+
+
+def throwaway_server(prefix: str):
+    """Start a server in a new folder and yield it; skip, saying why, when none can start.
+
+    A generator for fixtures: the server stops and its folder goes when the fixture ends.
+    The folder is not under pytest's 0700 root: the server runs as the postgres user.
+    """
+    import pytest
+
+    pytest.importorskip("psycopg", reason="the postgres extra is not installed")
+    folder = Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        server = PostgresServer(folder)
+    except (RuntimeError, OSError) as exc:
+        shutil.rmtree(folder, ignore_errors=True)
+        pytest.skip(f"no PostgreSQL server could start here: {exc}")
+    try:
+        yield server
+    finally:
+        server.stop()
+        shutil.rmtree(folder, ignore_errors=True)

@@ -1,31 +1,19 @@
 """PostgreSQL failures in one quick line: a wrong password, a closed port, an unknown host, a
 missing database, and a server lost while the map serves (503 at once, then recovery)."""
 
-import shutil
-import tempfile
 import time
-from pathlib import Path
 
 import pytest
 
 from rlsar.errors import InputDataError
 from rlsar.inventory import Inventory
-from tests.postgres import PostgresServer
+from tests.postgres import throwaway_server
 
 
 @pytest.fixture
 def own_server():
     """A server of the test's own, which it may stop and start again."""
-    pytest.importorskip("psycopg", reason="the postgres extra is not installed")
-    folder = Path(tempfile.mkdtemp(prefix="rlsar-pg-own-"))
-    try:
-        server = PostgresServer(folder)
-    except (RuntimeError, OSError) as exc:
-        shutil.rmtree(folder, ignore_errors=True)
-        pytest.skip(f"no PostgreSQL server could start here: {exc}")
-    yield server
-    server.stop()
-    shutil.rmtree(folder, ignore_errors=True)
+    yield from throwaway_server("rlsar-pg-own-")
 
 
 def _cases(server):

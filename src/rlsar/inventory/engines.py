@@ -188,24 +188,12 @@ class PostgresEngine:
     @contextmanager
     def write(self, *, schema: bool = False) -> Iterator[Tx]:
         """One transaction; with ``schema``, it holds the lock that serialises schema changes."""
-        psycopg = self._psycopg
-        self._refuse_while_down()
-        try:
-            with self.pool.connection(timeout=CONNECT_WAIT_S) as conn, conn.transaction():
-                cur = conn.cursor()
-                cur.execute(f"SET LOCAL lock_timeout = '{int(LOCK_WAIT_S * 1000)}ms'")
-                if schema:
-                    cur.execute("SELECT pg_advisory_xact_lock(%s)", (SCHEMA_LOCK_KEY,))
-                yield Tx(cur, "%s")
-            self._down_at = None
-        except psycopg.errors.LockNotAvailable as exc:
-            raise InputDataError(self.locked(exc)) from None
-        except psycopg.OperationalError as exc:
-            self._down_at = time.monotonic()
-            raise InputDataError(f"{self.where}: lost the PostgreSQL inventory ({_first_line(exc)})"
-                                 ) from None
-        except psycopg.DatabaseError as exc:
-            raise InputDataError(f"{self.where}: {_first_line(exc)}") from None
+        with self._connection() as conn, conn.transaction():
+            cur = conn.cursor()
+            cur.execute(f"SET LOCAL lock_timeout = '{int(LOCK_WAIT_S * 1000)}ms'")
+            if schema:
+                cur.execute("SELECT pg_advisory_xact_lock(%s)", (SCHEMA_LOCK_KEY,))
+            yield Tx(cur, "%s")
 
     @contextmanager
     def read(self) -> Iterator[Tx]:
@@ -216,12 +204,20 @@ class PostgresEngine:
         reconnected meanwhile, so a page polling a stopped server is answered
         promptly and recovers by itself.
         """
+        with self._connection() as conn:
+            yield Tx(conn.cursor(), "%s")
+
+    @contextmanager
+    def _connection(self) -> Iterator[Any]:
+        """A pooled connection, every failure one line: a lost server, a held lock, a bad statement."""
         psycopg = self._psycopg
         self._refuse_while_down()
         try:
             with self.pool.connection(timeout=CONNECT_WAIT_S) as conn:
-                yield Tx(conn.cursor(), "%s")
+                yield conn
             self._down_at = None
+        except psycopg.errors.LockNotAvailable as exc:
+            raise InputDataError(self.locked(exc)) from None
         except psycopg.OperationalError as exc:
             self._down_at = time.monotonic()
             raise InputDataError(f"{self.where}: lost the PostgreSQL inventory ({_first_line(exc)})"
