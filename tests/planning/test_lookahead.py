@@ -10,6 +10,7 @@ from rlsar.records import Scene, SceneTag, write_scene
 from rlsar.sim.scene import random_scene
 
 FAST = """
+extends = "thesis"  # the thesis' DoP bound: two tags stay open after tau_init
 [track]
 speed_mm_min = 6000
 [sim]
