@@ -1,5 +1,6 @@
 """The inventory on both engines: the same tests on SQLite and on a real PostgreSQL server."""
 
+import re
 import sqlite3
 import subprocess
 import sys
@@ -42,10 +43,18 @@ def test_round_trip_moved_flag_history_and_export(inventory_target, tmp_path):
     hist = inv.history("B")
     assert [h["step"] for h in hist] == [0, 1] and [h["converged"] for h in hist] == [0, 1]
     assert {h["track"] for h in hist} == {"aisle-3"}
+    assert {h["store"] for h in hist} == {"store-7"}  # one word for the store, everywhere
     assert inv.export_csv(tmp_path / "e.csv") == 4
-    assert (tmp_path / "e.csv").read_text().splitlines()[0].endswith(",site,track")
+    import csv
+
+    with open(tmp_path / "e.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0])[-3:] == ["store", "track", "label"] and rows[0]["store"] == "store-7"
+    assert re.fullmatch(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ", rows[0]["time"]), rows[0]["time"]
+    assert all(len(r["x"].split(".")[-1]) <= 3 for r in rows)  # to the millimetre
     runs = inv.runs()
     assert [r["id"] for r in runs] == [run2, run] and all(r["finished_at"] for r in runs)
+    assert {r["store"] for r in runs} == {"store-7"}
     assert inv.schema_version == SCHEMA_VERSION
     inv.close()
 

@@ -71,6 +71,32 @@ def test_the_api_serves_sites_tags_search_history_and_moved(inventory_db):
     inv.close()
 
 
+def test_the_api_gives_millimetres_iso_times_one_word_for_the_store_and_json_errors(inventory_db):
+    import re
+
+    from starlette.testclient import TestClient
+
+    from rlsar.inventory import Inventory
+    from rlsar.inventory.web import create_app
+
+    iso = re.compile(r"\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ")
+    inv = Inventory(inventory_db, readonly=True)
+    with TestClient(create_app(inv)) as client:
+        tags = client.get("/api/tags").json()
+        for t in tags:
+            for value in (t["x"], t["y"], t["z"], *t["region"], *t["interval"]):
+                assert value is None or round(value, 3) == value, value
+            assert iso.fullmatch(t["last_seen_iso"]) and t["store"] == "store-7"
+        detail = client.get("/api/tags/B2").json()
+        assert all(iso.fullmatch(h["t_iso"]) and h["store"] == "store-7" for h in detail["history"])
+        assert all(round(h["x"], 3) == h["x"] for h in detail["history"])
+        runs = client.get("/api/runs").json()
+        assert all(iso.fullmatch(r["started_at_iso"]) and "site" not in r for r in runs)
+        missing = client.get("/api/nothing/here")
+        assert missing.status_code == 404 and "no such API path: /api/nothing/here" in missing.json()["error"]
+    inv.close()
+
+
 def test_a_token_is_required_when_one_is_set(inventory_db):
     from starlette.testclient import TestClient
 

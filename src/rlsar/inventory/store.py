@@ -20,6 +20,7 @@ import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +35,22 @@ MOVED_MARGIN_M = 0.2  # [m] beyond the previous box, in any axis, a tag counts a
 DEFAULT_SITE = "default"
 ESTIMATE_COLUMNS = ("run_id", "epc", "t", "step", "x", "y", "z", "cx", "cy", "cz", "dop", "converged",
                     "reads", "region_cx", "region_cy", "region_cz")
+
+
+LENGTH_COLUMNS = frozenset(("x", "y", "z", "cx", "cy", "cz", "region_cx", "region_cy", "region_cz"))
+MM_DIGITS = 3  # [m] positions and sizes are given to the millimetre in the API and the export
+
+
+def rounded_mm(value: float | None) -> float | None:
+    """A length [m] to the millimetre (None stays None)."""
+    return None if value is None else round(float(value), MM_DIGITS)
+
+
+def iso_time(t: float | None) -> str | None:
+    """Unix seconds as ISO 8601 in UTC (``2026-12-17T15:20:00Z``), None for None."""
+    if t is None:
+        return None
+    return datetime.fromtimestamp(float(t), tz=UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def default_path() -> Path:
@@ -233,7 +250,7 @@ class Inventory:
                 f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS if c != 'epc')}, r.site, "
                 f"r.track FROM estimates e JOIN runs r ON r.id = e.run_id WHERE e.epc=? "
                 f"ORDER BY e.t, e.id", (epc,))
-            names = [c for c in ESTIMATE_COLUMNS if c != "epc"] + ["site", "track"]
+            names = [c for c in ESTIMATE_COLUMNS if c != "epc"] + ["store", "track"]
         return [dict(zip(names, r, strict=True)) for r in rows]
 
     def runs(self) -> list[dict[str, Any]]:
@@ -241,7 +258,7 @@ class Inventory:
         with self.engine.read() as tx:
             rows = tx.execute("SELECT id, site, track, command, planner, started_at, finished_at, "
                               "total_distance_m, all_converged, settings FROM runs ORDER BY id DESC")
-        names = ("id", "site", "track", "command", "planner", "started_at", "finished_at",
+        names = ("id", "store", "track", "command", "planner", "started_at", "finished_at",
                  "total_distance_m", "all_converged", "settings")
         return [dict(zip(names, r, strict=True)) for r in rows]
 
@@ -249,13 +266,20 @@ class Inventory:
         """Write every estimate as CSV (``-`` for standard output); returns the row count."""
         with self.engine.read() as tx:
             rows = tx.execute(
-                f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS)}, r.site, r.track "
-                f"FROM estimates e JOIN runs r ON r.id = e.run_id ORDER BY e.t, e.id")
+                f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS)}, r.site, r.track, g.label "
+                f"FROM estimates e JOIN runs r ON r.id = e.run_id LEFT JOIN tags g ON g.epc = e.epc "
+                f"ORDER BY e.t, e.id")
+        at = ESTIMATE_COLUMNS.index("t")
         fh = sys.stdout if str(out) == "-" else open(out, "w", newline="")
         try:
             writer = csv.writer(fh)
-            writer.writerow([*ESTIMATE_COLUMNS, "site", "track"])
-            writer.writerows(rows)
+            writer.writerow([*ESTIMATE_COLUMNS[:at + 1], "time", *ESTIMATE_COLUMNS[at + 1:], "store",
+                             "track", "label"])
+            for r in rows:
+                values = [rounded_mm(v) if name in LENGTH_COLUMNS else v
+                          for name, v in zip(ESTIMATE_COLUMNS, r, strict=False)]
+                writer.writerow([*values[:at + 1], iso_time(r[at]), *values[at + 1:],
+                                 *r[len(ESTIMATE_COLUMNS):]])
         finally:
             if fh is not sys.stdout:
                 fh.close()

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rlsar.errors import InputDataError, optional_import
-from rlsar.inventory.store import Inventory, TagRecord
+from rlsar.inventory.store import LENGTH_COLUMNS, Inventory, TagRecord, iso_time, rounded_mm
 from rlsar.netaddr import is_loopback_host
 
 PAGE = Path(__file__).with_name("map.html")
@@ -38,11 +38,23 @@ def read_token(path: Path) -> str:
 
 
 def _tag_json(t: TagRecord) -> dict[str, Any]:
-    return {"epc": t.epc, "label": t.label, "x": t.x, "y": t.y, "z": t.z,
-            "region": list(t.region) if t.region[0] is not None else [t.cx, t.cy, t.cz],
-            "interval": [t.cx, t.cy, t.cz], "localized": t.converged_at is not None,
-            "converged_at": t.converged_at, "moved": t.moved, "last_seen": t.last_seen,
+    region = t.region if t.region[0] is not None else (t.cx, t.cy, t.cz)
+    return {"epc": t.epc, "label": t.label, "x": rounded_mm(t.x), "y": rounded_mm(t.y),
+            "z": rounded_mm(t.z), "region": [rounded_mm(v) for v in region],
+            "interval": [rounded_mm(v) for v in (t.cx, t.cy, t.cz)],
+            "localized": t.converged_at is not None, "converged_at": t.converged_at,
+            "converged_at_iso": iso_time(t.converged_at), "moved": t.moved,
+            "last_seen": t.last_seen, "last_seen_iso": iso_time(t.last_seen),
             "store": t.site, "track": t.track}
+
+
+def _row_json(row: dict[str, Any]) -> dict[str, Any]:
+    """A history or run row for the API: lengths to the millimetre, each time also in ISO 8601."""
+    out = {k: rounded_mm(v) if k in LENGTH_COLUMNS else v for k, v in row.items()}
+    for key in ("t", "started_at", "finished_at"):
+        if key in out:
+            out[f"{key}_iso"] = iso_time(out[key])
+    return out
 
 
 def create_app(inventory: Inventory, *, token: str | None = None):
@@ -82,11 +94,11 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         runs = query(inventory.runs)
         out: dict[tuple[str, str], dict[str, Any]] = {}
         for r in runs:  # newest first: the newest run's track bounds draw the map
-            key = (r["site"], r["track"])
+            key = (r["store"], r["track"])
             if key not in out:
                 settings = json.loads(r["settings"]) if r["settings"] else {}
                 track = settings.get("track", {})
-                out[key] = {"store": r["site"], "track": r["track"], "runs": 0,
+                out[key] = {"store": r["store"], "track": r["track"], "runs": 0,
                             "bounds": {"x": track.get("x", [0.0, 3.0]), "y": track.get("y", [0.0, 2.0])}}
             out[key]["runs"] += 1
         return JSONResponse(sorted(out.values(), key=lambda s: (s["store"], s["track"])))
@@ -105,7 +117,8 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         if not history:
             return JSONResponse({"error": f"no tag {epc} in the inventory"}, status_code=404)
         known = [t for t in query(inventory.tags) if t.epc == epc]
-        return JSONResponse({"tag": _tag_json(known[0]) if known else None, "history": history})
+        return JSONResponse({"tag": _tag_json(known[0]) if known else None,
+                             "history": [_row_json(h) for h in history]})
 
     def moved(request: Request) -> JSONResponse:
         return JSONResponse([_tag_json(t) for t in query(inventory.tags) if t.moved])
@@ -115,7 +128,12 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         for r in rows:
             r.pop("settings", None)
             r["finished"] = r["finished_at"] is not None
-        return JSONResponse(rows)
+        return JSONResponse([_row_json(r) for r in rows])
+
+    def unknown(request: Request) -> JSONResponse:
+        return JSONResponse({"error": f"no such API path: {request.url.path} (the API: /api/sites, "
+                                      f"/api/tags, /api/tags/EPC, /api/moved, /api/runs)"},
+                            status_code=404)
 
     from starlette.middleware import Middleware
     from starlette.middleware.base import BaseHTTPMiddleware
@@ -125,7 +143,8 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         return JSONResponse({"error": str(exc)}, status_code=503)
 
     routes = [Route("/", page), Route("/api/sites", sites), Route("/api/tags", tags),
-              Route("/api/tags/{epc}", tag), Route("/api/moved", moved), Route("/api/runs", runs)]
+              Route("/api/tags/{epc}", tag), Route("/api/moved", moved), Route("/api/runs", runs),
+              Route("/api/{rest:path}", unknown)]
     return Starlette(routes=routes, middleware=[Middleware(BaseHTTPMiddleware, dispatch=guard)],
                      exception_handlers={InputDataError: unavailable})
 
