@@ -105,8 +105,10 @@ def test_a_token_is_required_when_one_is_set(inventory_db):
 
     inv = Inventory(inventory_db, readonly=True)
     with TestClient(create_app(inv, token="s3cret-token-0123456789")) as client:
-        assert client.get("/api/tags").status_code == 401
-        assert client.get("/").status_code == 401
+        denied = client.get("/api/tags")
+        assert denied.status_code == 401 and "Authorization: Bearer TOKEN" in denied.json()["error"]
+        page = client.get("/")
+        assert page.status_code == 401 and "/?token=YOUR-TOKEN" in page.text
         assert client.get("/api/tags", headers={"Authorization": "Bearer wrong"}).status_code == 401
         ok = client.get("/api/tags", headers={"Authorization": "Bearer s3cret-token-0123456789"})
         assert ok.status_code == 200 and len(ok.json()) == 2

@@ -37,6 +37,24 @@ def read_token(path: Path) -> str:
     return token
 
 
+TOKEN_HELP = ("this inventory needs its token: open the map once as /?token=TOKEN (the browser "
+              "keeps it in a cookie), or send the header Authorization: Bearer TOKEN; the token "
+              "is the one in the file given to rlsar inventory serve --token-file")
+TOKEN_PAGE = """<!doctype html><html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>rlsar inventory: token needed</title>
+<style>body{font:16px/1.5 system-ui,sans-serif;max-width:36em;margin:2em auto;padding:0 1em}
+code{background:#eee;padding:0 .2em}</style></head><body>
+<h1>This inventory needs its token</h1>
+<p>Open this page once with the token at the end of the address:
+<code>/?token=YOUR-TOKEN</code>. The browser keeps it (a cookie), so the address works
+without it afterwards.</p>
+<p>Programs send the header <code>Authorization: Bearer YOUR-TOKEN</code>.</p>
+<p>The token is the text in the file the store's administrator gave to
+<code>rlsar inventory serve --token-file</code>.</p>
+</body></html>"""
+
+
 def _tag_json(t: TagRecord) -> dict[str, Any]:
     region = t.region if t.region[0] is not None else (t.cx, t.cy, t.cz)
     return {"epc": t.epc, "label": t.label, "x": rounded_mm(t.x), "y": rounded_mm(t.y),
@@ -62,7 +80,7 @@ def create_app(inventory: Inventory, *, token: str | None = None):
     optional_import("starlette", "the web map")
     from starlette.applications import Starlette
     from starlette.requests import Request
-    from starlette.responses import HTMLResponse, JSONResponse, PlainTextResponse, Response
+    from starlette.responses import HTMLResponse, JSONResponse, Response
     from starlette.routing import Route
 
     lock = threading.Lock()  # one SQLite connection serves every request thread
@@ -81,7 +99,9 @@ def create_app(inventory: Inventory, *, token: str | None = None):
 
     async def guard(request: Request, call_next):
         if not authorised(request):
-            return PlainTextResponse("401: this inventory needs its token", status_code=401)
+            if request.url.path.startswith("/api/"):
+                return JSONResponse({"error": TOKEN_HELP}, status_code=401)
+            return HTMLResponse(TOKEN_PAGE, status_code=401)
         response: Response = await call_next(request)
         if token is not None and request.query_params.get("token"):
             response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
