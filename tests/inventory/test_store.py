@@ -300,3 +300,35 @@ def test_an_inventory_whose_folder_cannot_be_made_is_one_line(tmp_path):
     with pytest.raises(InputDataError, match=r"cannot make the inventory's folder \(a file of that "
                                              r"name is in the way\)"):
         Inventory(tmp_path / "a-file" / "inv.sqlite")
+
+
+def test_moved_stays_until_a_later_run_confirms_the_place_or_someone_acknowledges(inventory_target):
+    inv = Inventory(inventory_target)
+    for x in (2.0, 2.6):  # B moves 0.6 m between two runs
+        run = inv.start_run("simulate", site="store-7", track="aisle-3")
+        inv.finish_run(run, [_estimate("A", 1.0), _estimate("B", x)])
+    assert {t.epc for t in inv.tags() if t.moved} == {"B"}
+    run = inv.start_run("simulate", site="store-7", track="aisle-3")
+    inv.finish_run(run, [_estimate("A", 1.0)])  # a run that does not converge B changes nothing
+    assert {t.epc for t in inv.tags() if t.moved} == {"B"}
+    run = inv.start_run("simulate", site="store-7", track="aisle-3")
+    inv.finish_run(run, [_estimate("B", 2.61)])  # B found where it moved to: the move is confirmed
+    assert not any(t.moved for t in inv.tags())
+    run = inv.start_run("simulate", site="store-7", track="aisle-3")
+    assert inv.finish_run(run, [_estimate("A", 0.2)]) == ["A"]
+    assert inv.acknowledge(["A", "B"]) == ["A"] and not any(t.moved for t in inv.tags())
+    inv.close()
+
+
+def test_inventory_ack_clears_a_moved_tag_and_refuses_an_unknown_one(tmp_path, capsys):
+    db = str(tmp_path / "inv.sqlite")
+    inv = Inventory(db)
+    for x in (2.0, 2.6):
+        run = inv.start_run("simulate")
+        inv.finish_run(run, [_estimate("B", x)])
+    inv.close()
+    assert main(["inventory", "ack", "B", "--db", db]) == 0
+    assert "B: acknowledged, no longer moved" in capsys.readouterr().out
+    assert not Inventory(db, readonly=True).tags()[0].moved
+    assert main(["inventory", "ack", "NOPE", "--db", db]) == 2
+    assert "no tag NOPE in the inventory" in capsys.readouterr().err

@@ -69,6 +69,25 @@ def inventory_export(csv_out: str, db_path: str | None) -> None:
 
 
 
+@inventory.command("ack")
+@click.argument("epcs", nargs=-1, required=True)
+@db_option
+def inventory_ack(epcs: tuple[str, ...], db_path: str | None) -> None:
+    """Acknowledge moved tags: clear their MOVED flag once someone has seen them."""
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(db_path)
+    known = {t.epc: t for t in inv.tags()}
+    unknown = [e for e in epcs if e not in known]
+    if unknown:
+        inv.close()
+        raise click.BadParameter(f"no tag {', '.join(unknown)} in the inventory", param_hint="EPC")
+    cleared = inv.acknowledge(epcs)
+    inv.close()
+    for epc in epcs:
+        click.echo(f"{epc}: {'acknowledged, no longer moved' if epc in cleared else 'was not moved'}")
+
+
 @inventory.command("serve")
 @db_option
 @click.option("--bind", default="127.0.0.1:8000", show_default=True, help="HOST:PORT to listen on")

@@ -223,15 +223,24 @@ class Inventory:
                 tx.execute(
                     "UPDATE tags SET x=?, y=?, z=?, cx=?, cy=?, cz=?, region_cx=?, region_cy=?, "
                     "region_cz=?, converged_at=?, last_seen=?, site=?, track=?, "
-                    "moved=CASE WHEN ? THEN 1 ELSE moved END, "
+                    "moved=?, "  # a run that finds the tag within its box confirms where it is
                     "moved_at=CASE WHEN ? THEN ? ELSE moved_at END WHERE epc=?",
                     (*e.position, *(finite_or_none(v) for v in e.interval),
-                     *(finite_or_none(v) for v in e.region), now, now, site, track, is_moved,
+                     *(finite_or_none(v) for v in e.region), now, now, site, track, int(is_moved),
                      is_moved, now, e.epc))
             tx.execute("UPDATE runs SET finished_at=?, total_distance_m=?, all_converged=? "
                        "WHERE id=?", (now, total_distance_m,
                                       None if all_converged is None else int(all_converged), run_id))
         return moved
+
+    def acknowledge(self, epcs: Sequence[str]) -> list[str]:
+        """Clear the moved flag of these tags (someone has seen them); returns those it cleared."""
+        with self.engine.write() as tx:
+            flagged = [epc for epc in epcs
+                       if tx.execute("SELECT moved FROM tags WHERE epc=?", (epc,)) == [(1,)]]
+            for epc in flagged:
+                tx.execute("UPDATE tags SET moved=0 WHERE epc=?", (epc,))
+        return flagged
 
     def tags(self, site: str | None = None, track: str | None = None) -> list[TagRecord]:
         """Every tag the inventory knows (last seen on ``site``/``track`` when given), by EPC."""
