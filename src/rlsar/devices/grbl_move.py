@@ -36,6 +36,7 @@ class MoveWatch:
         self.last_mpos: tuple[float, float, float] | None = None
         self.moved_at: float | None = None  # [s, monotonic] when the position last changed
         self.held_since: float | None = None
+        self.held_at: tuple[float, float, float] | None = None  # MPos [mm] in the last held report
 
     def arrived(self, status: Status, position: tuple[float, float], now: float) -> bool:
         """True once grbl is Idle at the target; raises GrblError when the move is over without it."""
@@ -50,10 +51,11 @@ class MoveWatch:
             raise GrblError(f"grbl: the move to ({x:.3f}, {y:.3f}) m stopped in state "
                             f"{state}: {STATE_HELP[state]}")
         if state in HELD_STATES:
-            self._held(state, position, now)
+            self._held(state, status, position, now)
             self.moved_at = now  # the stall clock starts again when the hold ends
             return False
-        self._released()
+        if self.held_since is not None and status.mpos_mm != self.held_at:
+            self._released()  # moving again; a report between two held ones that moved nothing is not
         if status.mpos_mm != self.last_mpos:
             self.last_mpos, self.moved_at = status.mpos_mm, now
         elif now - self.moved_at > self.track.stall_s:
@@ -63,8 +65,9 @@ class MoveWatch:
                 f"{py:.3f}) m): {STATE_HELP.get(state, 'check the track')}")
         return False
 
-    def _held(self, state: str, position: tuple[float, float], now: float) -> None:
+    def _held(self, state: str, status: Status, position: tuple[float, float], now: float) -> None:
         (x, y), (px, py) = self.target, position
+        self.held_at = status.mpos_mm  # where the carriage came to rest (it decelerates in Hold)
         if self.held_since is None:
             self.held_since = now
             self.notice(f"the track is held ({state}) at ({px:.3f}, {py:.3f}) m: "
