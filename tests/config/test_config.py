@@ -186,3 +186,13 @@ def test_config_show_prints_every_value_with_where_it_came_from(tmp_path, capsys
     assert "dop = 0.1  # calibrated" in out and "antenna_z = 2.4  # default" in out
     assert main(["config", "show", "--config", "realistic"]) == 0
     assert "hopping = true  # realistic (its preset)" in capsys.readouterr().out
+
+
+def test_the_store_time_zone_is_an_iana_name_or_empty(tmp_path):
+    site = tmp_path / "site.toml"
+    site.write_text('[site]\ntimezone = "Asia/Tokyo"\n')
+    assert load_settings(site).site.timezone == "Asia/Tokyo"
+    site.write_text('[site]\ntimezone = "Mars/Olympus"\n')
+    with pytest.raises(ConfigError, match=r"site.timezone: 'Mars/Olympus' is not a time zone"):
+        load_settings(site)
+    assert load_settings(None).site.timezone == ""

@@ -29,20 +29,20 @@ def _raw(target):
 
 def test_round_trip_moved_flag_history_and_export(inventory_target, tmp_path):
     inv = Inventory(inventory_target)
-    run = inv.start_run("simulate", planner="random", site="store-7", track="aisle-3")
+    run = inv.start_run("simulate", planner="random", store="store-7", track="aisle-3")
     inv.record(run, 0, [_estimate("A", 1.0), _estimate("B", 2.0, converged=False)])
     inv.record(run, 1, [_estimate("A", 1.0), _estimate("B", 2.0)])
     assert inv.finish_run(run, [_estimate("A", 1.0), _estimate("B", 2.0)]) == []
-    run2 = inv.start_run("simulate", site="store-7", track="aisle-4")  # another track sees B moved
+    run2 = inv.start_run("simulate", store="store-7", track="aisle-3")
     moved = inv.finish_run(run2, [_estimate("A", 1.05), _estimate("B", 2.6)])
     assert moved == ["B"]
     tags = {t.epc: t for t in inv.tags()}
     assert tags["B"].moved and not tags["A"].moved and tags["B"].x == pytest.approx(2.6)
-    assert tags["B"].track == "aisle-4" and tags["B"].region == pytest.approx((0.2, 0.2, 0.4))
-    assert [t.epc for t in inv.tags(site="store-7", track="aisle-4")] == ["A", "B"]
+    assert tags["B"].track == "aisle-3" and tags["B"].region == pytest.approx((0.2, 0.2, 0.4))
+    assert [t.epc for t in inv.tags(store="store-7", track="aisle-3")] == ["A", "B"]
     hist = inv.history("B")
     assert [h["step"] for h in hist] == [0, 1] and [h["converged"] for h in hist] == [0, 1]
-    assert {h["track"] for h in hist} == {"aisle-3"}
+    assert {h["track"] for h in hist} == {"aisle-3"}  # finish_run alone stores no estimates
     assert {h["store"] for h in hist} == {"store-7"}  # one word for the store, everywhere
     assert inv.export_csv(tmp_path / "e.csv") == 4
     import csv
@@ -64,18 +64,19 @@ def test_an_older_database_is_migrated_and_a_newer_one_refused(inventory_target)
     id_column = inv.engine.id_column
     inv.close()
     raw = _raw(inventory_target)
-    for table in ("estimates", "tags", "runs", "meta"):
+    for table in ("moves", "placements", "estimates", "tags", "runs", "meta"):
         raw.execute(f"DROP TABLE {table}")
     for statement in SCHEMA_V1.format(id=id_column).split(";"):
         if statement.strip():
             raw.execute(statement)
     raw.execute("INSERT INTO meta VALUES ('schema_version', '1')")
     raw.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES ('X', 1, 1)")
-    inv = Inventory(inventory_target)  # version 1 → 3: the region, then the site and track
-    assert inv.schema_version == 3 and [t.epc for t in inv.tags()] == ["X"]
-    run = inv.start_run("simulate", site="s", track="t")
+    inv = Inventory(inventory_target)  # version 1 → 4: the region, the store, then placements
+    assert inv.schema_version == SCHEMA_VERSION and [t.epc for t in inv.tags()] == ["X"]
+    run = inv.start_run("simulate", store="s", track="t")
     inv.finish_run(run, [_estimate("X", 1.0)])
-    assert inv.tags()[0].site == "s"
+    assert {(t.store, t.track, t.localized) for t in inv.tags()} == {("default", "default", False),
+                                                                     ("s", "t", True)}
     inv.close()
     raw.execute("UPDATE meta SET value='99'")
     raw.close()
@@ -136,7 +137,7 @@ from rlsar.inventory import Inventory
 from rlsar.sar.localizer import TagEstimate
 target, worker, scans = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 inv = Inventory(target)
-run = inv.start_run("simulate", site="store-%d" % (worker % 2), track="track-%d" % worker)
+run = inv.start_run("simulate", store="store-%d" % (worker % 2), track="track-%d" % worker)
 for step in range(scans):
     estimates = [TagEstimate("W%d-T%d" % (worker, k), (1.0 + 0.01 * step, 1.0, 0.5), (0.2, 0.2, 0.4),
                              0.05, step == scans - 1, 10, 10, (0.2, 0.2, 0.4)) for k in range(5)]
@@ -191,7 +192,7 @@ def test_concurrent_writers_lose_nothing_and_a_killed_run_stays_unfinished(inven
 def test_inventory_commands_read_a_postgresql_database(postgres_server, capsys):
     url = postgres_server.new_database()
     inv = Inventory(url)
-    run = inv.start_run("simulate", site="s", track="t")
+    run = inv.start_run("simulate", store="s", track="t")
     inv.record(run, 0, [_estimate("A", 1.0)])
     inv.finish_run(run, [_estimate("A", 1.0)])
     inv.close()
@@ -305,16 +306,16 @@ def test_an_inventory_whose_folder_cannot_be_made_is_one_line(tmp_path):
 def test_moved_stays_until_a_later_run_confirms_the_place_or_someone_acknowledges(inventory_target):
     inv = Inventory(inventory_target)
     for x in (2.0, 2.6):  # B moves 0.6 m between two runs
-        run = inv.start_run("simulate", site="store-7", track="aisle-3")
+        run = inv.start_run("simulate", store="store-7", track="aisle-3")
         inv.finish_run(run, [_estimate("A", 1.0), _estimate("B", x)])
     assert {t.epc for t in inv.tags() if t.moved} == {"B"}
-    run = inv.start_run("simulate", site="store-7", track="aisle-3")
+    run = inv.start_run("simulate", store="store-7", track="aisle-3")
     inv.finish_run(run, [_estimate("A", 1.0)])  # a run that does not converge B changes nothing
     assert {t.epc for t in inv.tags() if t.moved} == {"B"}
-    run = inv.start_run("simulate", site="store-7", track="aisle-3")
+    run = inv.start_run("simulate", store="store-7", track="aisle-3")
     inv.finish_run(run, [_estimate("B", 2.61)])  # B found where it moved to: the move is confirmed
     assert not any(t.moved for t in inv.tags())
-    run = inv.start_run("simulate", site="store-7", track="aisle-3")
+    run = inv.start_run("simulate", store="store-7", track="aisle-3")
     assert inv.finish_run(run, [_estimate("A", 0.2)]) == ["A"]
     assert inv.acknowledge(["A", "B"]) == ["A"] and not any(t.moved for t in inv.tags())
     inv.close()
@@ -330,5 +331,106 @@ def test_inventory_ack_clears_a_moved_tag_and_refuses_an_unknown_one(tmp_path, c
     assert main(["inventory", "ack", "B", "--db", db]) == 0
     assert "B: acknowledged, no longer moved" in capsys.readouterr().out
     assert not Inventory(db, readonly=True).tags()[0].moved
+    assert main(["inventory", "ack", "B", "--db", db, "--store", "elsewhere"]) == 2
+    assert "no tag B in the inventory on elsewhere / *" in capsys.readouterr().err
     assert main(["inventory", "ack", "NOPE", "--db", db]) == 2
     assert "no tag NOPE in the inventory" in capsys.readouterr().err
+
+
+def test_a_position_belongs_to_the_track_that_measured_it(inventory_target):
+    inv = Inventory(inventory_target)
+    run = inv.start_run("simulate", store="store-7", track="aisle-3")
+    inv.record(run, 0, [_estimate("A", 1.0), _estimate("B", 2.0, converged=False)])
+    inv.finish_run(run, [_estimate("A", 1.0), _estimate("B", 2.0, converged=False)])
+    run = inv.start_run("simulate", store="store-7", track="aisle-4")  # localizes nothing it hears
+    inv.record(run, 0, [_estimate("A", 0.4, converged=False)])
+    inv.finish_run(run, [_estimate("A", 0.4, converged=False)])
+    aisle3 = {t.epc: t for t in inv.tags("store-7", "aisle-3")}
+    aisle4 = {t.epc: t for t in inv.tags("store-7", "aisle-4")}
+    assert aisle3["A"].localized and aisle3["A"].x == pytest.approx(1.0)
+    assert not aisle3["B"].localized and aisle3["B"].x is None  # seen, never localized there
+    assert set(aisle4) == {"A"} and not aisle4["A"].localized and aisle4["A"].x is None
+    run = inv.start_run("simulate", store="store-7", track="aisle-4")
+    assert inv.finish_run(run, [_estimate("A", 2.5)]) == []  # another frame: not a move
+    assert inv.tags("store-7", "aisle-3")[0].x == pytest.approx(1.0)
+    assert inv.tags("default") == []
+    inv.close()
+
+
+def test_a_move_is_an_event_with_both_places_until_confirmed_acknowledged_or_moved_again(
+        inventory_target):
+    inv = Inventory(inventory_target)
+    runs = []
+    for x in (2.0, 2.6):
+        runs.append(inv.start_run("simulate", store="s", track="t"))
+        inv.finish_run(runs[-1], [_estimate("B", x)])
+    (move,) = inv.moves("s", "t")
+    assert (move.from_run, move.to_run) == tuple(runs) and move.cleared_at is None
+    assert move.from_position == pytest.approx((2.0, 1.0, 0.5))
+    assert move.to_position == pytest.approx((2.6, 1.0, 0.5))
+    assert inv.moves("s", "other") == [] and inv.moves("elsewhere") == []  # per store and track
+    runs.append(inv.start_run("simulate", store="s", track="t"))
+    assert inv.finish_run(runs[-1], [_estimate("B", 3.4)]) == ["B"]  # moved again
+    first, second = inv.moves("s", "t", open_only=False)[::-1]
+    assert first.cleared_by == "moved again" and second.cleared_at is None
+    assert second.from_position[0] == pytest.approx(2.6) and inv.tags()[0].move == second
+    runs.append(inv.start_run("simulate", store="s", track="t"))
+    inv.finish_run(runs[-1], [_estimate("B", 3.45)])
+    assert inv.moves("s", "t") == [] and not inv.tags()[0].moved
+    assert inv.moves("s", "t", open_only=False)[0].cleared_by == f"run {runs[-1]}"
+    runs.append(inv.start_run("simulate", store="s", track="t"))
+    inv.finish_run(runs[-1], [_estimate("B", 1.0)])
+    assert inv.acknowledge(["B"], "s", "other") == [] and inv.tags()[0].moved
+    assert inv.acknowledge(["B"], "s", "t") == ["B"] and not inv.tags()[0].moved
+    assert inv.moves("s", "t", open_only=False)[0].cleared_by == "ack"
+    inv.close()
+
+
+def test_a_schema_3_database_keeps_its_positions_and_moved_flags(inventory_target):
+    """Version 3 kept one row per tag with its position and a moved flag; 4 makes places and moves."""
+    from rlsar.inventory.schema import MIGRATIONS
+
+    inv = Inventory(inventory_target)
+    id_column = inv.engine.id_column
+    inv.close()
+    raw = _raw(inventory_target)
+    for table in ("moves", "placements", "estimates", "tags", "runs", "meta"):
+        raw.execute(f"DROP TABLE {table}")
+    for script in (SCHEMA_V1, MIGRATIONS[2], MIGRATIONS[3]):
+        for statement in script.format(id=id_column).split(";"):
+            if statement.strip():
+                raw.execute(statement)
+    raw.execute("INSERT INTO meta VALUES ('schema_version', '3')")
+    raw.execute("INSERT INTO runs (started_at, command, site, track) VALUES (1, 'simulate', 'st', 'tr')")
+    raw.execute("INSERT INTO tags (epc, first_seen, last_seen, x, y, z, cx, cy, cz, converged_at, "
+                "moved, moved_at, site, track, label) VALUES ('M', 1, 5, 1.5, 0.5, 0.2, 0.1, 0.1, "
+                "0.2, 5, 1, 5, 'st', 'tr', 'mug'), ('Q', 1, 2, NULL, NULL, NULL, NULL, NULL, NULL, "
+                "NULL, 0, NULL, NULL, NULL, NULL)")
+    raw.close()
+    inv = Inventory(inventory_target)
+    tags = {t.epc: t for t in inv.tags()}
+    assert (tags["M"].store, tags["M"].track, tags["M"].label) == ("st", "tr", "mug")
+    assert tags["M"].x == pytest.approx(1.5) and tags["M"].moved
+    assert tags["M"].move.to_position == pytest.approx((1.5, 0.5, 0.2))
+    assert tags["M"].move.from_position == (None, None, None)  # schema 3 did not keep it
+    assert (tags["Q"].store, tags["Q"].localized) == ("default", False)
+    assert inv.runs()[0]["store"] == "st"
+    inv.close()
+
+
+def test_the_change_stamp_moves_with_every_scan_run_and_move(inventory_target):
+    inv = Inventory(inventory_target)
+    stamps = [inv.change_stamp()]
+    run = inv.start_run("simulate")
+    stamps.append(inv.change_stamp())
+    inv.record(run, 0, [_estimate("A", 1.0)])
+    stamps.append(inv.change_stamp())
+    inv.finish_run(run, [_estimate("A", 1.0)])
+    stamps.append(inv.change_stamp())
+    run = inv.start_run("simulate")
+    inv.finish_run(run, [_estimate("A", 2.0)])
+    stamps.append(inv.change_stamp())
+    inv.acknowledge(["A"])
+    stamps.append(inv.change_stamp())
+    assert len(set(stamps)) == len(stamps) and inv.change_stamp() == stamps[-1]
+    inv.close()

@@ -12,25 +12,36 @@ from pathlib import Path
 import pytest
 
 from rlsar.cli import main
-from rlsar.records import Scene, SceneTag, write_scene
+from rlsar.records import FurnitureBox, Scene, SceneTag, write_scene
 
-ITEMS = {"A1": "sweater", "B2": "shoebox"}
-BEFORE = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2)), extra={"items": ITEMS})
-AFTER = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 0.8, 1.6, 0.2)), extra={"items": ITEMS})
+ITEMS = {"A1": "sweater", "B2": "shoebox", "C3": "umbrella"}
+FURNITURE = (FurnitureBox((0.9, 1.5), (0.6, 1.0), (0.0, 0.6), "table", "front table"),
+             FurnitureBox((1.7, 2.4), (1.15, 1.45), (0.0, 1.2), "shelf", "shelf-b", (0.0, 0.6, 1.2)))
+BEFORE = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2)), extra={"items": ITEMS},
+               furniture=FURNITURE)
+AFTER = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 0.8, 1.6, 0.2)), extra={"items": ITEMS},
+              furniture=FURNITURE)
+LATER = Scene((*AFTER.tags, SceneTag("C3", 2.2, 0.5, 0.3)), extra={"items": ITEMS},
+              furniture=FURNITURE)  # a new item arrives while the map is open
 
 
 def _two_runs(folder, db):
     """Two simulated runs on one track into ``db``; between them B2 was moved."""
     calibrated = Path(__file__).resolve().parents[2] / "src" / "rlsar" / "data" / "calibrated.toml"
-    (folder / "site.toml").write_text(calibrated.read_text() +
-                                      '\n[site]\nstore = "store-7"\ntrack = "aisle-3"\n')
+    (folder / "site.toml").write_text(calibrated.read_text() + '\n[site]\nstore = "store-7"\n'
+                                      'track = "aisle-3"\ntimezone = "Asia/Tokyo"\n')
     for name, scene in (("before", BEFORE), ("after", AFTER)):
-        write_scene(scene, folder / f"{name}.json")
-        assert main(["simulate", "--scene", str(folder / f"{name}.json"), "--planner", "greedy",
-                     "--seed", "1", "--max-steps", "6", "--db", str(db), "--quiet",
-                     "--config", str(folder / "site.toml"),
-                     "--json", str(folder / f"{name}.out.json")]) == 0
+        _run(folder, db, name, scene)
     return db
+
+
+def _run(folder, db, name, scene):
+    """One simulated run of ``scene`` on store-7 / aisle-3 into ``db``."""
+    write_scene(scene, folder / f"{name}.json")
+    assert main(["simulate", "--scene", str(folder / f"{name}.json"), "--planner", "greedy",
+                 "--seed", "1", "--max-steps", "6", "--db", str(db), "--quiet",
+                 "--config", str(folder / "site.toml"),
+                 "--json", str(folder / f"{name}.out.json")]) == 0
 
 
 @pytest.fixture(scope="module")
@@ -63,7 +74,12 @@ def test_the_api_serves_sites_tags_search_history_and_moved(inventory_db):
         assert tags["B2"]["localized"] and abs(tags["B2"]["x"] - 0.8) < 0.3
         assert [t["epc"] for t in client.get("/api/tags?q=shoe").json()] == ["B2"]  # by label
         assert [t["epc"] for t in client.get("/api/tags?q=a1").json()] == ["A1"]  # by EPC
-        assert [t["epc"] for t in client.get("/api/moved").json()] == ["B2"]
+        (move,) = client.get("/api/moved?store=store-7&track=aisle-3").json()
+        assert move["epc"] == "B2" and move["label"] == "shoebox" and move["from_run"] < move["to_run"]
+        assert abs(move["from"][0] - 2.0) < 0.3 and abs(move["to"][0] - 0.8) < 0.3
+        assert client.get("/api/moved?store=store-8").json() == []  # per store and track
+        assert site["timezone"] == "Asia/Tokyo"
+        assert [f["name"] for f in site["furniture"]] == ["front table", "shelf-b"]
         history = client.get("/api/tags/B2").json()["history"]
         assert len({h["run_id"] for h in history}) == 2
         assert client.get("/api/tags/NOPE").status_code == 404
@@ -93,7 +109,41 @@ def test_the_api_gives_millimetres_iso_times_one_word_for_the_store_and_json_err
         runs = client.get("/api/runs").json()
         assert all(iso.fullmatch(r["started_at_iso"]) and "site" not in r for r in runs)
         missing = client.get("/api/nothing/here")
-        assert missing.status_code == 404 and "no such API path: /api/nothing/here" in missing.json()["error"]
+        assert missing.status_code == 404
+        assert "no such API path: GET /api/nothing/here" in missing.json()["error"]
+        assert "no such API path: POST /api/tags" in client.post("/api/tags").json()["error"]
+        assert client.delete("/api/nothing").json()["error"].startswith("no such API path: DELETE")
+    inv.close()
+
+
+def test_acknowledging_over_the_api_clears_the_move_and_changes_the_stamp(tmp_path):
+    from starlette.testclient import TestClient
+
+    from rlsar.inventory import Inventory
+    from rlsar.inventory.web import create_app
+
+    db = _two_runs(tmp_path, tmp_path / "inv.sqlite")
+    readonly = Inventory(db, readonly=True)
+    with TestClient(create_app(readonly)) as client:
+        assert client.get("/api/state").json()["can_ack"] is False
+        refused = client.post("/api/ack", json={"epcs": ["B2"]})
+        assert refused.status_code == 403 and "rlsar inventory ack" in refused.json()["error"]
+    readonly.close()
+    inv = Inventory(db)
+    with TestClient(create_app(inv)) as client:
+        before = client.get("/api/state").json()
+        assert before["can_ack"] is True
+        form = client.post("/api/ack", data={"epcs": "B2"})  # a form, as another site could send
+        assert form.status_code == 415
+        for bad in ({"epcs": "B2"}, {"epcs": []}, {"epcs": [3]}, {"epcs": ["B2"], "store": 7}, [1]):
+            answer = client.post("/api/ack", json=bad)
+            assert answer.status_code == 400 and "error" in answer.json(), bad
+        assert client.post("/api/ack", json={"epcs": ["B2"], "store": "store-7",
+                                             "track": "aisle-3"}).json() == {"cleared": ["B2"]}
+        assert client.get("/api/moved").json() == []
+        assert client.get("/api/moved?all=1").json()[0]["cleared_by"] == "ack"
+        assert client.get("/api/state").json()["stamp"] != before["stamp"]
+        assert client.post("/api/ack", json={"epcs": ["B2"]}).json() == {"cleared": []}
     inv.close()
 
 
@@ -154,38 +204,97 @@ def _chromium():
     pytest.skip("no Chromium on this machine (Debian: apt-get install chromium)")
 
 
+SCREENSHOTS = "RLSAR_SCREENSHOTS"  # a folder to keep the browser's screenshots in (docs/images)
+
+
+def _screenshot(page, tmp_path, name):
+    """A screenshot, kept in $RLSAR_SCREENSHOTS when set (how docs/images/map-*.png are made)."""
+    import os
+
+    folder = Path(os.environ.get(SCREENSHOTS) or tmp_path)
+    folder.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(folder / f"{name}.png"), full_page=True)
+
+
 @pytest.mark.slow  # a real browser
-def test_the_page_in_a_real_browser_shows_the_map_finds_a_tag_and_lists_the_moved_one(sqlite_db,
-                                                                                        tmp_path):
-    inventory_db = sqlite_db
+def test_the_page_in_a_real_browser_on_a_desktop_and_a_phone(tmp_path):
+    """Labels without hovering, furniture, a new run drawn without a reload, ack, the phone."""
     sync_api = pytest.importorskip("playwright.sync_api")
     chromium = _chromium()
-    proc, url = _serve(inventory_db, f"127.0.0.1:{_free_port()}")
+    db = _two_runs(tmp_path, tmp_path / "inv.sqlite")
+    proc, url = _serve(db, f"127.0.0.1:{_free_port()}")
     token_file = tmp_path / "token"
     token_file.write_text("tablet-token-0123456789\n")
-    guarded, guarded_url = _serve(inventory_db, f"0.0.0.0:{_free_port()}", "--token-file",
-                                  str(token_file))
+    guarded, guarded_url = _serve(db, f"0.0.0.0:{_free_port()}", "--token-file", str(token_file))
     try:
         with sync_api.sync_playwright() as p:
             browser = p.chromium.launch(executable_path=chromium, args=["--no-sandbox"])
+            errors: list[str] = []
             page = browser.new_page(viewport={"width": 1024, "height": 768})
+            page.on("pageerror", lambda e: errors.append(str(e)))
             page.goto(url + "/")
             page.wait_for_selector("body[data-ready=yes]", timeout=20_000)
             assert page.locator("#map g.tag").count() == 2
-            assert page.locator("#map g.tag.localized").count() == 1  # A1; B2 is moved (orange)
+            assert page.locator("#map g.tag.localized").get_attribute("data-epc") == "A1"
             assert page.locator("#map g.tag.moved").get_attribute("data-epc") == "B2"
-            assert page.locator("#moved li").all_inner_texts()[0].startswith("shoebox (B2)")
+            # every item's name is on the map, beside its dot, without hovering
+            labels = page.locator("#map g.tag text.label")
+            assert sorted(labels.all_text_contents()) == ["shoebox", "sweater"]
+            assert all(labels.nth(i).is_visible() for i in range(labels.count()))
+            # the furniture, the axes in metres and the scale
+            assert page.locator("#map g.furniture").count() == 2
+            assert page.locator("#map g.furniture[data-name='front table'] rect").is_visible()
+            assert "x [m]" in page.locator("#map").text_content()
+            assert page.locator("#map g.scale text").count() == 1
+            # the moved tag: an arrow from its old place, and the list for this track
+            assert page.locator("#map g.move[data-epc=B2] line").count() == 1
+            assert page.locator("#moved li").all_inner_texts()[0].startswith("shoebox (B2): from (")
+            assert "GMT+9" in page.inner_text("#moved")  # the store's time zone, Asia/Tokyo
+            _screenshot(page, tmp_path, "map-desktop")
+            # search, then a tap shows the tag and where each run left it
             page.fill("#search", "sweat")
             page.wait_for_selector("#results li[data-epc=A1]", timeout=10_000)
             assert page.locator("#map g.tag.hit").get_attribute("data-epc") == "A1"
             page.click("#results li[data-epc=A1]")
             page.wait_for_selector("#history tbody tr", timeout=10_000)
             assert "sweater (A1)" in page.inner_text("#history-title")
+            assert page.locator("#history tbody tr").count() == 2  # one row per run
+            assert "sweater (A1)" in page.inner_text("#card")
+            page.fill("#search", "")
+            # "seen it there" clears the move, on the page and in the inventory
+            page.locator("#moved li[data-epc=B2] button.ack").click()
+            page.wait_for_selector("#map g.tag.moved", state="detached", timeout=8_000)
+            assert page.locator("#map g.tag[data-epc=B2]").get_attribute("class").startswith("tag localized")
+            assert "No tag has moved here." in page.inner_text("#moved")
+            from rlsar.inventory import Inventory
+
+            inv = Inventory(db, readonly=True)
+            assert inv.moves() == [] and inv.moves(open_only=False)[0].cleared_by == "ack"
+            inv.close()
+            # a new run while the page is open: drawn within a few seconds, no reload
+            _run(tmp_path, db, "later", LATER)
+            page.wait_for_selector("#map g.tag[data-epc=C3]", timeout=8_000)
+            assert "umbrella" in page.locator("#map g.tag[data-epc=C3] text.label").text_content()
+            # a phone: 375 px wide, a tap (touch) on a dot shows the tag
+            phone = browser.new_context(viewport={"width": 375, "height": 740}, has_touch=True,
+                                        is_mobile=True, device_scale_factor=2).new_page()
+            phone.on("pageerror", lambda e: errors.append(str(e)))
+            phone.goto(url + "/")
+            phone.wait_for_selector("body[data-ready=yes]", timeout=20_000)
+            assert phone.evaluate("document.documentElement.scrollWidth") <= 375  # no sideways scroll
+            assert phone.locator("#map").bounding_box()["width"] <= 375
+            assert phone.locator("#map g.tag text.label").count() == 3
+            phone.locator("#map g.tag[data-epc=C3] circle.touch").tap()
+            phone.wait_for_selector("#card:not([hidden])", timeout=5_000)
+            assert "umbrella (C3)" in phone.inner_text("#card")
+            _screenshot(phone, tmp_path, "map-phone")
+            assert errors == []
+            # the token page, then the token once
             refused = page.goto(guarded_url + "/")
-            assert refused.status == 401
+            assert refused.status == 401 and "/?token=YOUR-TOKEN" in page.inner_text("body")
             page.goto(guarded_url + "/?token=tablet-token-0123456789")
             page.wait_for_selector("body[data-ready=yes]", timeout=20_000)
-            assert page.locator("#map g.tag").count() == 2
+            assert page.locator("#map g.tag").count() == 3
             browser.close()
         with pytest.raises(urllib.error.HTTPError) as refused_api:
             urllib.request.urlopen(guarded_url + "/api/tags", timeout=5)

@@ -66,9 +66,10 @@ class SessionOutputs:
             self.inventory = Inventory(db_path)
             self.run_id = self.inventory.start_run(command, planner=planner, source=source,
                                                    settings=settings_to_dict(settings),
-                                                   site=settings.site.store,
+                                                   store=settings.site.store,
                                                    track=settings.site.track,
-                                                   labels=_item_labels(scene))
+                                                   labels=_item_labels(scene),
+                                                   furniture=_furniture(scene))
             self.recorder = InventoryRecorder(self.inventory, self.run_id)
             self.listeners.append(self.recorder)
 
@@ -98,6 +99,13 @@ def _item_labels(scene) -> dict[str, str]:
     if not isinstance(items, dict):
         return {}
     return {str(k): str(v) for k, v in items.items() if isinstance(v, str)}
+
+
+def _furniture(scene) -> list[dict]:
+    """The scene's furniture boxes, as the inventory keeps them for the map."""
+    from rlsar.records.scene import furniture_to_dict
+
+    return [furniture_to_dict(b) for b in scene.furniture] if scene is not None else []
 
 
 def parse_targets(value: str | None) -> list[str] | None:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
 import click
 
 from rlsar.cli.common import cli, db_option
+from rlsar.errors import InputDataError
 
 
 @cli.group()
@@ -15,21 +17,62 @@ def inventory() -> None:
     """The inventory map: runs, tags and their estimates over time."""
 
 
+def _when(t: float | None) -> str:
+    """Unix seconds as this machine's local date and time, ``-`` for none."""
+    return "-" if t is None else time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
+
+
+def _position(values) -> list[str]:
+    return ["-" if v is None else f"{v:.2f}" for v in values]
+
+
+place_options = [click.option("--store", help="only this store (its [site] store name)"),
+                 click.option("--track", help="only this track within the store")]
+
+
+def _place(fn):
+    for option in reversed(place_options):
+        fn = option(fn)
+    return fn
+
+
 @inventory.command("list")
 @db_option
-def inventory_list(db_path: str | None) -> None:
-    """Every known tag, its latest converged position, and whether it moved."""
+@_place
+def inventory_list(db_path: str | None, store: str | None, track: str | None) -> None:
+    """Every tag on every track: its latest position there [m], or "seen" where never localized."""
     from rlsar.inventory import Inventory
 
     inv = Inventory(db_path, readonly=True)
-    click.echo(f"{'EPC':<26}{'x':>7}{'y':>7}{'z':>7}  {'moved':<6}{'converged at':<21}store / track")
-    for t in inv.tags():
-        pos = ["-" if v is None else f"{v:.2f}" for v in (t.x, t.y, t.z)]
-        when = "-" if t.converged_at is None else time.strftime(
-            "%Y-%m-%d %H:%M:%S", time.localtime(t.converged_at))
-        click.echo(f"{t.epc:<26}{pos[0]:>7}{pos[1]:>7}{pos[2]:>7}  "
-                   f"{'MOVED' if t.moved else '':<6}{when:<21}{t.site or '-'} / {t.track or '-'}")
+    click.echo(f"{'EPC':<26}{'x':>7}{'y':>7}{'z':>7}  {'state':<11}{'localized at':<21}store / track")
+    for t in inv.tags(store, track):
+        pos = _position((t.x, t.y, t.z))
+        state = "MOVED" if t.moved else ("localized" if t.localized else "seen")
+        click.echo(f"{t.epc:<26}{pos[0]:>7}{pos[1]:>7}{pos[2]:>7}  {state:<11}"
+                   f"{_when(t.converged_at):<21}{t.store} / {t.track}")
     inv.close()
+
+
+@inventory.command("moved")
+@db_option
+@_place
+@click.option("--all", "everything", is_flag=True, help="also the moves already cleared")
+def inventory_moved(db_path: str | None, store: str | None, track: str | None,
+                    everything: bool) -> None:
+    """The moved tags: where each was [m], where it was found, by which runs, and when."""
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(db_path, readonly=True)
+    moves = inv.moves(store, track, open_only=not everything)
+    inv.close()
+    click.echo(f"{'EPC':<26}{'from (x, y, z)':<21}{'to (x, y, z)':<21}{'runs':<10}{'when':<21}"
+               f"{'store / track':<22}cleared")
+    for m in moves:
+        runs = f"{m.from_run or '?'}→{m.to_run or '?'}"
+        cleared = "-" if m.cleared_at is None else f"{m.cleared_by} {_when(m.cleared_at)}"
+        click.echo(f"{m.epc:<26}{' '.join(_position(m.from_position)):<21}"
+                   f"{' '.join(_position(m.to_position)):<21}{runs:<10}{_when(m.t):<21}"
+                   f"{m.store + ' / ' + m.track:<22}{cleared}")
 
 
 @inventory.command("show")
@@ -72,17 +115,21 @@ def inventory_export(csv_out: str, db_path: str | None) -> None:
 @inventory.command("ack")
 @click.argument("epcs", nargs=-1, required=True)
 @db_option
-def inventory_ack(epcs: tuple[str, ...], db_path: str | None) -> None:
-    """Acknowledge moved tags: clear their MOVED flag once someone has seen them."""
+@_place
+def inventory_ack(epcs: tuple[str, ...], db_path: str | None, store: str | None,
+                  track: str | None) -> None:
+    """Acknowledge moved tags (someone has seen them where they are now): clear their moves."""
     from rlsar.inventory import Inventory
 
     inv = Inventory(db_path)
-    known = {t.epc: t for t in inv.tags()}
+    known = {t.epc for t in inv.tags(store, track)}
     unknown = [e for e in epcs if e not in known]
     if unknown:
         inv.close()
-        raise click.BadParameter(f"no tag {', '.join(unknown)} in the inventory", param_hint="EPC")
-    cleared = inv.acknowledge(epcs)
+        where = "" if store is None and track is None else f" on {store or '*'} / {track or '*'}"
+        raise click.BadParameter(f"no tag {', '.join(unknown)} in the inventory{where}",
+                                 param_hint="EPC")
+    cleared = inv.acknowledge(epcs, store, track)
     inv.close()
     for epc in epcs:
         click.echo(f"{epc}: {'acknowledged, no longer moved' if epc in cleared else 'was not moved'}")
@@ -94,8 +141,8 @@ def inventory_ack(epcs: tuple[str, ...], db_path: str | None) -> None:
 @click.option("--token-file", type=click.Path(path_type=Path),
               help="a file holding the token every request must carry; required beyond loopback")
 def inventory_serve(db_path: str | None, bind: str, token_file: Path | None) -> None:
-    """A read-only web map of the inventory, with a JSON API under /api/."""
-    from rlsar.inventory import Inventory
+    """The web map of the inventory for the shop floor, with a JSON API under /api/."""
+    from rlsar.inventory import Inventory, default_path, is_postgres_url
     from rlsar.inventory.web import read_token, serve
     from rlsar.netaddr import is_loopback_host
 
@@ -107,9 +154,20 @@ def inventory_serve(db_path: str | None, bind: str, token_file: Path | None) -> 
     if token is None and not is_loopback_host(host):
         raise click.BadParameter(f"{host}: serving beyond loopback needs --token-file",
                                  param_hint="--bind")
-    inv = Inventory(db_path, readonly=True)
-    click.echo(f"rlsar inventory: serving http://{bind}/ (read-only{', token required' if token else ''})",
-               err=True)
+    target = db_path or os.environ.get("RLSAR_DB")
+    if not is_postgres_url(target):  # serving makes no new inventory
+        path = Path(target) if target else default_path()
+        if not path.is_file():
+            raise InputDataError(f"{path}: no inventory here")
+    try:
+        inv = Inventory(db_path)  # writable: the page's "seen it" button acknowledges moves
+        mode = ""
+    except InputDataError as exc:
+        inv = Inventory(db_path, readonly=True)
+        mode = "read-only, "
+        click.echo(f"rlsar inventory: acknowledging from the page is off: {exc}", err=True)
+    click.echo(f"rlsar inventory: serving http://{bind}/ ({mode}"
+               f"{'token required' if token else 'no token'})", err=True)
     try:
         serve(inv, host, int(port_text), token=token)
     finally:

@@ -273,12 +273,22 @@ class SiteConfig:
 
     store: str = "default"  # the store (site) name, as the inventory and its web map show it
     track: str = "default"  # the track's name within the store
+    timezone: str = ""  # IANA name ("Europe/Berlin") the web map shows times in; "" = the viewer's
 
     def check(self) -> None:
-        """Raise ConfigError, naming the key, if a name is empty."""
+        """Raise ConfigError, naming the key, if a name is empty or the time zone unknown."""
         for key in ("store", "track"):
             if not getattr(self, key).strip():
                 raise ConfigError(f"site.{key}: must not be empty")
+        if self.timezone:
+            from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+            try:
+                ZoneInfo(self.timezone)
+            except (ZoneInfoNotFoundError, ValueError):
+                raise ConfigError(f"site.timezone: {self.timezone!r} is not a time zone this "
+                                  f"machine knows (an IANA name such as \"Europe/Berlin\", or \"\" "
+                                  f"for the viewer's own)") from None
 
 
 @dataclass(frozen=True)

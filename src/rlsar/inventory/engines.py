@@ -113,7 +113,9 @@ class SqliteEngine:
         if code.startswith(("SQLITE_READONLY", "SQLITE_CANTOPEN", "SQLITE_PERM", "SQLITE_IOERR")):
             return (f"{self.where}: the inventory cannot be written here: the file or its folder "
                     f"is read-only ({exc}); give --db a file you may write, or --no-db")
-        return f"{self.where}: the inventory stayed busy for {LOCK_WAIT_S:.0f} s ({exc})"
+        if code.startswith(("SQLITE_BUSY", "SQLITE_LOCKED")) or not code:
+            return f"{self.where}: the inventory stayed busy for {LOCK_WAIT_S:.0f} s ({exc})"
+        return f"{self.where}: the inventory could not be written ({exc})"
 
     @contextmanager
     def write(self, *, schema: bool = False) -> Iterator[Tx]:

@@ -3,11 +3,14 @@
 Every scan is committed as it arrives, one transaction each, so a crash loses
 no finished scan and a killed run stays in the database unfinished
 (``finished_at`` empty). Runs carry the store and track they ran on
-(``[site]``); a tag is one row wherever it was seen, so a tag whose new
-converged estimate lies outside its previous converged region (the box that
-holds the tag, :mod:`rlsar.sar.confidence`) by more than ``MOVED_MARGIN_M`` is
-flagged as moved, whichever track saw it before. ``cx``, ``cy``, ``cz`` keep
-the thesis' interval beside the region. The schema carries a version; older
+(``[site]``). A tag's position belongs to the store and track whose run
+localized it (a *placement*; each track measures in its own frame); a track
+that heard a tag but never localized it lists it without a position. A tag
+whose new converged estimate lies outside its previous region on that track
+(the box that holds the tag, :mod:`rlsar.sar.confidence`) by more than
+``MOVED_MARGIN_M`` has *moved*: an event with both places that stays open until
+a later run confirms the new place or someone acknowledges it. ``cx``, ``cy``,
+``cz`` keep the thesis' interval beside the region. The schema carries a version; older
 databases are migrated on open, newer ones are refused.
 """
 
@@ -19,38 +22,29 @@ import os
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from rlsar.errors import InputDataError
 from rlsar.inventory.engines import PostgresEngine, SqliteEngine, Tx, is_postgres_url
+from rlsar.inventory.records import (
+    LENGTH_COLUMNS,
+    MOVE_COLUMNS,
+    MoveRecord,
+    TagRecord,
+    iso_time,
+    move_from_row,
+    rounded_mm,
+)
 from rlsar.inventory.schema import MIGRATIONS, SCHEMA_V1, SCHEMA_VERSION, statements
 from rlsar.records.files import finite_or_none
 from rlsar.sar.localizer import TagEstimate
 from rlsar.session import StepEvent
 
 MOVED_MARGIN_M = 0.2  # [m] beyond the previous box, in any axis, a tag counts as moved
-DEFAULT_SITE = "default"
+DEFAULT_STORE = "default"  # the store and the track of a run that names none
 ESTIMATE_COLUMNS = ("run_id", "epc", "t", "step", "x", "y", "z", "cx", "cy", "cz", "dop", "converged",
                     "reads", "region_cx", "region_cy", "region_cz")
-
-
-LENGTH_COLUMNS = frozenset(("x", "y", "z", "cx", "cy", "cz", "region_cx", "region_cy", "region_cz"))
-MM_DIGITS = 3  # [m] positions and sizes are given to the millimetre in the API and the export
-
-
-def rounded_mm(value: float | None) -> float | None:
-    """A length [m] to the millimetre (None stays None)."""
-    return None if value is None else round(float(value), MM_DIGITS)
-
-
-def iso_time(t: float | None) -> str | None:
-    """Unix seconds as ISO 8601 in UTC (``2026-12-17T15:20:00Z``), None for None."""
-    if t is None:
-        return None
-    return datetime.fromtimestamp(float(t), tz=UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
 def default_path() -> Path:
@@ -60,26 +54,6 @@ def default_path() -> Path:
         return Path(env)
     base = os.environ.get("XDG_DATA_HOME") or str(Path.home() / ".local" / "share")
     return Path(base) / "rlsar" / "inventory.sqlite"
-
-
-@dataclass(frozen=True)
-class TagRecord:
-    """A tag's latest converged position, where it was last seen, and whether it has moved."""
-
-    epc: str
-    x: float | None
-    y: float | None
-    z: float | None
-    cx: float | None
-    cy: float | None
-    cz: float | None
-    converged_at: float | None
-    moved: bool
-    last_seen: float
-    site: str | None = None
-    track: str | None = None
-    region: tuple[float | None, float | None, float | None] = (None, None, None)
-    label: str | None = None
 
 
 class Inventory:
@@ -138,7 +112,7 @@ class Inventory:
                 raise InputDataError(f"{self.where}: inventory schema {version} is newer than this "
                                      f"rlsar ({SCHEMA_VERSION})")
             for v in range(version + 1, SCHEMA_VERSION + 1):
-                for statement in statements(MIGRATIONS[v]):
+                for statement in statements(MIGRATIONS[v].format(id=self.engine.id_column)):
                     tx.execute(statement)
             tx.execute("UPDATE meta SET value=? WHERE key='schema_version'", (str(SCHEMA_VERSION),))
 
@@ -160,18 +134,20 @@ class Inventory:
             return self._stored_version(tx)
 
     def start_run(self, command: str, *, planner: str | None = None, source: str | None = None,
-                  settings: dict[str, Any] | None = None, site: str = DEFAULT_SITE,
-                  track: str = DEFAULT_SITE, labels: dict[str, str] | None = None) -> int:
+                  settings: dict[str, Any] | None = None, store: str = DEFAULT_STORE,
+                  track: str = DEFAULT_STORE, labels: dict[str, str] | None = None,
+                  furniture: Sequence[dict[str, Any]] = ()) -> int:
         """Record the start of a run on one store's track; returns its id.
 
-        ``labels`` names the items behind EPCs (a scene's ``items``); the tags keep them.
+        ``labels`` names the items behind EPCs (a scene's ``items``); the tags
+        keep them. ``furniture`` is the scene's boxes, which the map draws.
         """
         with self.engine.write() as tx:
             rows = tx.execute(
-                "INSERT INTO runs (started_at, command, planner, source, settings, site, track) "
-                "VALUES (?,?,?,?,?,?,?) RETURNING id",
+                "INSERT INTO runs (started_at, command, planner, source, settings, store, track, "
+                "furniture) VALUES (?,?,?,?,?,?,?,?) RETURNING id",
                 (time.time(), command, planner, source, json.dumps(settings) if settings else None,
-                 site, track))
+                 store, track, json.dumps(list(furniture)) if furniture else None))
         run_id = int(rows[0][0])
         self._labels[run_id] = dict(labels or {})
         return run_id
@@ -185,78 +161,135 @@ class Inventory:
                  e.reads, *(finite_or_none(v) for v in e.region))
                 for e in estimates if e.reads > 0]
         with self.engine.write() as tx:
-            site, track = tx.execute("SELECT site, track FROM runs WHERE id=?", (run_id,))[0]
+            store, track = tx.execute("SELECT store, track FROM runs WHERE id=?", (run_id,))[0]
             tx.executemany(f"INSERT INTO estimates ({', '.join(ESTIMATE_COLUMNS)}) "
                            f"VALUES ({','.join('?' * len(ESTIMATE_COLUMNS))})", rows)
             labels = self._labels.get(run_id, {})
+            epcs = sorted({r[1] for r in rows})
             tx.executemany(
-                "INSERT INTO tags (epc, first_seen, last_seen, site, track, label) VALUES (?,?,?,?,?,?) "
-                "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen, site=excluded.site, "
-                "track=excluded.track, label=COALESCE(excluded.label, tags.label)",
-                [(r[1], now, now, site, track, labels.get(r[1])) for r in rows])
+                "INSERT INTO tags (epc, first_seen, last_seen, label) VALUES (?,?,?,?) "
+                "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen, "
+                "label=COALESCE(excluded.label, tags.label)",
+                [(epc, now, now, labels.get(epc)) for epc in epcs])
+            tx.executemany(
+                "INSERT INTO placements (store, track, epc, first_seen, last_seen, last_run) "
+                "VALUES (?,?,?,?,?,?) ON CONFLICT(store, track, epc) DO UPDATE SET "
+                "last_seen=excluded.last_seen, last_run=excluded.last_run",
+                [(store, track, epc, now, now, run_id) for epc in epcs])
 
     def finish_run(self, run_id: int, estimates: Sequence[TagEstimate], *,
                    total_distance_m: float | None = None, all_converged: bool | None = None,
                    margin_m: float = MOVED_MARGIN_M) -> list[str]:
-        """Close a run: update each converged tag's position; returns the EPCs flagged as moved."""
+        """Close a run: place each converged tag on the run's track; returns the EPCs that moved.
+
+        A tag moved when its new position lies outside the box of its previous
+        position on the same track by more than ``margin_m`` in any axis (other
+        tracks measure in other frames). A tag found within the box of an open
+        move's new place confirms the move and clears it.
+        """
         now = time.time()
         moved: list[str] = []
         with self.engine.write() as tx:
-            site, track = tx.execute("SELECT site, track FROM runs WHERE id=?", (run_id,))[0]
+            store, track = tx.execute("SELECT store, track FROM runs WHERE id=?", (run_id,))[0]
             for e in estimates:
                 if not e.converged or e.position is None:
                     continue
                 prev = tx.execute(
                     "SELECT x, y, z, COALESCE(region_cx, cx), COALESCE(region_cy, cy), "
-                    "COALESCE(region_cz, cz) FROM tags WHERE epc=?", (e.epc,))
-                is_moved = False
+                    "COALESCE(region_cz, cz), converged_run FROM placements "
+                    "WHERE store=? AND track=? AND epc=?", (store, track, e.epc))
+                place = (store, track, e.epc)
                 if prev and prev[0][0] is not None:
-                    for axis in range(3):
-                        half = (prev[0][3 + axis] or 0.0) / 2
-                        if abs(e.position[axis] - prev[0][axis]) > half + margin_m:
-                            is_moved = True
-                if is_moved:
-                    moved.append(e.epc)
+                    is_moved = any(abs(e.position[axis] - prev[0][axis])
+                                   > (prev[0][3 + axis] or 0.0) / 2 + margin_m for axis in range(3))
+                    open_moves = ("UPDATE moves SET cleared_at=?, cleared_by=? WHERE store=? AND "
+                                  "track=? AND epc=? AND cleared_at IS NULL")
+                    if is_moved:
+                        moved.append(e.epc)
+                        tx.execute(open_moves, (now, "moved again", *place))
+                        tx.execute(
+                            "INSERT INTO moves (epc, store, track, t, from_run, to_run, from_x, "
+                            "from_y, from_z, to_x, to_y, to_z) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                            (e.epc, store, track, now, prev[0][6], run_id, *prev[0][:3],
+                             *e.position))
+                    else:  # found where it was (or where it moved to): the place is confirmed
+                        tx.execute(open_moves, (now, f"run {run_id}", *place))
+                tx.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES (?,?,?) "
+                           "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen",
+                           (e.epc, now, now))
                 tx.execute(
-                    "INSERT INTO tags (epc, first_seen, last_seen) VALUES (?,?,?) "
-                    "ON CONFLICT(epc) DO NOTHING", (e.epc, now, now))
+                    "INSERT INTO placements (store, track, epc, first_seen, last_seen, last_run) "
+                    "VALUES (?,?,?,?,?,?) ON CONFLICT(store, track, epc) DO UPDATE SET "
+                    "last_seen=excluded.last_seen, last_run=excluded.last_run",
+                    (*place, now, now, run_id))
                 tx.execute(
-                    "UPDATE tags SET x=?, y=?, z=?, cx=?, cy=?, cz=?, region_cx=?, region_cy=?, "
-                    "region_cz=?, converged_at=?, last_seen=?, site=?, track=?, "
-                    "moved=?, "  # a run that finds the tag within its box confirms where it is
-                    "moved_at=CASE WHEN ? THEN ? ELSE moved_at END WHERE epc=?",
+                    "UPDATE placements SET x=?, y=?, z=?, cx=?, cy=?, cz=?, region_cx=?, "
+                    "region_cy=?, region_cz=?, converged_at=?, converged_run=? "
+                    "WHERE store=? AND track=? AND epc=?",
                     (*e.position, *(finite_or_none(v) for v in e.interval),
-                     *(finite_or_none(v) for v in e.region), now, now, site, track, int(is_moved),
-                     is_moved, now, e.epc))
+                     *(finite_or_none(v) for v in e.region), now, run_id, *place))
             tx.execute("UPDATE runs SET finished_at=?, total_distance_m=?, all_converged=? "
                        "WHERE id=?", (now, total_distance_m,
                                       None if all_converged is None else int(all_converged), run_id))
         return moved
 
-    def acknowledge(self, epcs: Sequence[str]) -> list[str]:
-        """Clear the moved flag of these tags (someone has seen them); returns those it cleared."""
-        with self.engine.write() as tx:
-            flagged = [epc for epc in epcs
-                       if tx.execute("SELECT moved FROM tags WHERE epc=?", (epc,)) == [(1,)]]
-            for epc in flagged:
-                tx.execute("UPDATE tags SET moved=0 WHERE epc=?", (epc,))
-        return flagged
+    def acknowledge(self, epcs: Sequence[str], store: str | None = None,
+                    track: str | None = None) -> list[str]:
+        """Clear the open moves of these tags (someone has seen them); returns the EPCs cleared.
 
-    def tags(self, site: str | None = None, track: str | None = None) -> list[TagRecord]:
-        """Every tag the inventory knows (last seen on ``site``/``track`` when given), by EPC."""
-        where, params = _site_filter(site, track, "")
+        ``store`` and ``track`` limit it to one track's moves.
+        """
+        where, params = _place_filter(store, track, "")
+        now = time.time()
+        cleared: list[str] = []
+        with self.engine.write() as tx:
+            for epc in epcs:
+                clause = f"{where} AND " if where else " WHERE "
+                rows = tx.execute(f"SELECT id FROM moves{clause}epc=? AND cleared_at IS NULL",
+                                  (*params, epc))
+                if rows:
+                    tx.executemany("UPDATE moves SET cleared_at=?, cleared_by='ack' WHERE id=?",
+                                   [(now, r[0]) for r in rows])
+                    cleared.append(epc)
+        return cleared
+
+    def tags(self, store: str | None = None, track: str | None = None) -> list[TagRecord]:
+        """Every tag on every track (or on ``store``/``track``), by EPC, store and track."""
+        where, params = _place_filter(store, track, "p.")
+        open_moves = {(m.store, m.track, m.epc): m for m in self.moves(store, track)}
         with self.engine.read() as tx:
-            rows = tx.execute("SELECT epc, x, y, z, cx, cy, cz, converged_at, moved, last_seen, site, "
-                              f"track, region_cx, region_cy, region_cz, label FROM tags{where} "
-                              f"ORDER BY epc", params)
-        return [TagRecord(r[0], *r[1:8], bool(r[8]), r[9], r[10], r[11], tuple(r[12:15]), r[15])
+            rows = tx.execute(
+                "SELECT p.epc, p.x, p.y, p.z, p.cx, p.cy, p.cz, p.converged_at, p.last_seen, "
+                "p.store, p.track, p.region_cx, p.region_cy, p.region_cz, g.label, p.first_seen "
+                f"FROM placements p LEFT JOIN tags g ON g.epc = p.epc{where} "
+                "ORDER BY p.epc, p.store, p.track", params)
+        return [TagRecord(*r[0:11], tuple(r[11:14]), r[14], r[15], open_moves.get((r[9], r[10], r[0])))
                 for r in rows]
+
+    def moves(self, store: str | None = None, track: str | None = None, *,
+              open_only: bool = True) -> list[MoveRecord]:
+        """The moves on every track (or one), newest first; only those not yet cleared by default."""
+        where, params = _place_filter(store, track, "m.")
+        if open_only:
+            where += (" AND " if where else " WHERE ") + "m.cleared_at IS NULL"
+        with self.engine.read() as tx:
+            rows = tx.execute(f"SELECT {', '.join(MOVE_COLUMNS)} FROM moves m LEFT JOIN tags g "
+                              f"ON g.epc = m.epc{where} ORDER BY m.t DESC, m.id DESC", params)
+        return [move_from_row(r) for r in rows]
+
+    def change_stamp(self) -> str:
+        """A short text that changes whenever a scan, a run or a move is written (the map polls it)."""
+        with self.engine.read() as tx:
+            runs = tx.execute("SELECT COUNT(*), MAX(id), COUNT(finished_at) FROM runs")[0]
+            scans = tx.execute("SELECT MAX(id) FROM estimates")[0]
+            moves = tx.execute("SELECT COUNT(*), COUNT(cleared_at) FROM moves")[0]
+        return "-".join(str(v) for v in (*runs, *scans, *moves))
 
     def history(self, epc: str) -> list[dict[str, Any]]:
         """Every stored estimate of one tag, oldest first, with the store and track of its run."""
         with self.engine.read() as tx:
             rows = tx.execute(
-                f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS if c != 'epc')}, r.site, "
+                f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS if c != 'epc')}, r.store, "
                 f"r.track FROM estimates e JOIN runs r ON r.id = e.run_id WHERE e.epc=? "
                 f"ORDER BY e.t, e.id", (epc,))
             names = [c for c in ESTIMATE_COLUMNS if c != "epc"] + ["store", "track"]
@@ -265,17 +298,18 @@ class Inventory:
     def runs(self) -> list[dict[str, Any]]:
         """Every run, newest first; ``finished_at`` is empty for a run that never finished."""
         with self.engine.read() as tx:
-            rows = tx.execute("SELECT id, site, track, command, planner, started_at, finished_at, "
-                              "total_distance_m, all_converged, settings FROM runs ORDER BY id DESC")
+            rows = tx.execute("SELECT id, store, track, command, planner, started_at, finished_at, "
+                              "total_distance_m, all_converged, settings, furniture FROM runs "
+                              "ORDER BY id DESC")
         names = ("id", "store", "track", "command", "planner", "started_at", "finished_at",
-                 "total_distance_m", "all_converged", "settings")
+                 "total_distance_m", "all_converged", "settings", "furniture")
         return [dict(zip(names, r, strict=True)) for r in rows]
 
     def export_csv(self, out: str | Path) -> int:
         """Write every estimate as CSV (``-`` for standard output); returns the row count."""
         with self.engine.read() as tx:
             rows = tx.execute(
-                f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS)}, r.site, r.track, g.label "
+                f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS)}, r.store, r.track, g.label "
                 f"FROM estimates e JOIN runs r ON r.id = e.run_id LEFT JOIN tags g ON g.epc = e.epc "
                 f"ORDER BY e.t, e.id")
         at = ESTIMATE_COLUMNS.index("t")
@@ -299,9 +333,10 @@ class Inventory:
         self.engine.close()
 
 
-def _site_filter(site: str | None, track: str | None, prefix: str) -> tuple[str, tuple]:
+def _place_filter(store: str | None, track: str | None, prefix: str) -> tuple[str, tuple]:
+    """The WHERE clause that keeps one store (and track); empty when neither is given."""
     clauses, params = [], []
-    for column, value in (("site", site), ("track", track)):
+    for column, value in (("store", store), ("track", track)):
         if value is not None:
             clauses.append(f"{prefix}{column}=?")
             params.append(value)

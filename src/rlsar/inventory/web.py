@@ -1,12 +1,16 @@
-"""``rlsar inventory serve``: a read-only web map of the inventory for the people on the floor.
+"""``rlsar inventory serve``: the web map of the inventory for the people on the floor.
 
-A Starlette app (the ``rlsar[web]`` extra) served by uvicorn: one static page
-(``map.html``: a top-down map per store and track with each tag's latest
-estimate and region, green when localized, search by EPC or label, a tag's
-history, the moved tags) over a JSON API under ``/api/`` that serves the same
-data. It binds to loopback unless given a token; with a token every request
-must carry it (``Authorization: Bearer …``, or ``?token=`` once, which sets a
-cookie for the page's own requests), and one without it gets 401.
+A Starlette app (the ``rlsar[web]`` extra) served by uvicorn: one static
+page (``map.html``, no build step, nothing fetched from elsewhere: a top-down
+map per store and track with its furniture, axes in metres, each tag's latest
+position and region with its item name, moved tags with an arrow from their
+old place, search, a tag's history) over a JSON API under ``/api/``. The page
+polls ``/api/state`` and redraws within seconds of a new scan. The only write
+is acknowledging a move (``POST /api/ack``), which takes a JSON body, so a
+page on another origin cannot send it without the browser asking first.
+It binds to loopback unless given a token; with a token every request must
+carry it (``Authorization: Bearer …``, or ``?token=`` once, which sets a cookie
+for the page's own requests), and one without it gets 401.
 """
 
 from __future__ import annotations
@@ -18,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from rlsar.errors import InputDataError, optional_import
-from rlsar.inventory.store import LENGTH_COLUMNS, Inventory, TagRecord, iso_time, rounded_mm
+from rlsar.inventory.records import LENGTH_COLUMNS, MoveRecord, TagRecord, iso_time, rounded_mm
+from rlsar.inventory.store import Inventory
 from rlsar.netaddr import is_loopback_host
 
 PAGE = Path(__file__).with_name("map.html")
@@ -60,10 +65,21 @@ def _tag_json(t: TagRecord) -> dict[str, Any]:
     return {"epc": t.epc, "label": t.label, "x": rounded_mm(t.x), "y": rounded_mm(t.y),
             "z": rounded_mm(t.z), "region": [rounded_mm(v) for v in region],
             "interval": [rounded_mm(v) for v in (t.cx, t.cy, t.cz)],
-            "localized": t.converged_at is not None, "converged_at": t.converged_at,
+            "localized": t.localized, "converged_at": t.converged_at,
             "converged_at_iso": iso_time(t.converged_at), "moved": t.moved,
+            "move": _move_json(t.move) if t.move is not None else None,
+            "first_seen": t.first_seen, "first_seen_iso": iso_time(t.first_seen),
             "last_seen": t.last_seen, "last_seen_iso": iso_time(t.last_seen),
-            "store": t.site, "track": t.track}
+            "store": t.store, "track": t.track}
+
+
+def _move_json(m: MoveRecord) -> dict[str, Any]:
+    return {"id": m.id, "epc": m.epc, "label": m.label, "store": m.store, "track": m.track,
+            "t": m.t, "t_iso": iso_time(m.t), "from_run": m.from_run, "to_run": m.to_run,
+            "from": [rounded_mm(v) for v in m.from_position],
+            "to": [rounded_mm(v) for v in m.to_position],
+            "cleared_at": m.cleared_at, "cleared_at_iso": iso_time(m.cleared_at),
+            "cleared_by": m.cleared_by}
 
 
 def _row_json(row: dict[str, Any]) -> dict[str, Any]:
@@ -75,8 +91,13 @@ def _row_json(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+API_PATHS = ("/api/sites", "/api/tags", "/api/tags/EPC", "/api/moved", "/api/runs", "/api/state",
+             "POST /api/ack")
+MAX_ACK_BODY = 64 * 1024  # [bytes] an acknowledgement is a few EPCs
+
+
 def create_app(inventory: Inventory, *, token: str | None = None):
-    """The web map's Starlette app over an open (read-only) inventory."""
+    """The web map's Starlette app over an open inventory (opened read-only: no acknowledging)."""
     optional_import("starlette", "the web map")
     from starlette.applications import Starlette
     from starlette.requests import Request
@@ -110,6 +131,9 @@ def create_app(inventory: Inventory, *, token: str | None = None):
     def page(request: Request) -> HTMLResponse:
         return HTMLResponse(PAGE.read_text(encoding="utf-8"))
 
+    def place(request: Request) -> tuple[str | None, str | None]:
+        return request.query_params.get("store"), request.query_params.get("track")
+
     def sites(request: Request) -> JSONResponse:
         runs = query(inventory.runs)
         out: dict[tuple[str, str], dict[str, Any]] = {}
@@ -119,14 +143,20 @@ def create_app(inventory: Inventory, *, token: str | None = None):
                 settings = json.loads(r["settings"]) if r["settings"] else {}
                 track = settings.get("track", {})
                 out[key] = {"store": r["store"], "track": r["track"], "runs": 0,
-                            "bounds": {"x": track.get("x", [0.0, 3.0]), "y": track.get("y", [0.0, 2.0])}}
+                            "bounds": {"x": track.get("x", [0.0, 3.0]), "y": track.get("y", [0.0, 2.0])},
+                            "timezone": settings.get("site", {}).get("timezone") or None,
+                            "furniture": None, "last_run_at": r["started_at"],
+                            "last_run_at_iso": iso_time(r["started_at"])}
+            if out[key]["furniture"] is None and r["furniture"]:  # the newest run that had a scene
+                out[key]["furniture"] = json.loads(r["furniture"])
             out[key]["runs"] += 1
+        for site in out.values():
+            site["furniture"] = site["furniture"] or []
         return JSONResponse(sorted(out.values(), key=lambda s: (s["store"], s["track"])))
 
     def tags(request: Request) -> JSONResponse:
         q = request.query_params.get("q", "").strip().lower()
-        found = query(inventory.tags, site=request.query_params.get("store"),
-                      track=request.query_params.get("track"))
+        found = query(inventory.tags, *place(request))
         if q:
             found = [t for t in found if q in t.epc.lower() or q in (t.label or "").lower()]
         return JSONResponse([_tag_json(t) for t in found])
@@ -136,24 +166,54 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         history = query(inventory.history, epc)
         if not history:
             return JSONResponse({"error": f"no tag {epc} in the inventory"}, status_code=404)
-        known = [t for t in query(inventory.tags) if t.epc == epc]
+        known = [t for t in query(inventory.tags, *place(request)) if t.epc == epc]
         return JSONResponse({"tag": _tag_json(known[0]) if known else None,
+                             "places": [_tag_json(t) for t in known],
                              "history": [_row_json(h) for h in history]})
 
     def moved(request: Request) -> JSONResponse:
-        return JSONResponse([_tag_json(t) for t in query(inventory.tags) if t.moved])
+        every = request.query_params.get("all") in ("1", "true", "yes")
+        return JSONResponse([_move_json(m) for m in query(inventory.moves, *place(request),
+                                                          open_only=not every)])
 
     def runs(request: Request) -> JSONResponse:
         rows = query(inventory.runs)
         for r in rows:
             r.pop("settings", None)
+            r.pop("furniture", None)
             r["finished"] = r["finished_at"] is not None
         return JSONResponse([_row_json(r) for r in rows])
 
+    def state(request: Request) -> JSONResponse:
+        return JSONResponse({"stamp": query(inventory.change_stamp),
+                             "can_ack": not inventory.readonly})
+
+    async def ack(request: Request) -> JSONResponse:
+        if inventory.readonly:
+            return JSONResponse({"error": "this map is served read-only (the inventory could not "
+                                          "be opened for writing): acknowledge with rlsar inventory "
+                                          "ack EPC"}, status_code=403)
+        if "application/json" not in request.headers.get("content-type", ""):
+            return JSONResponse({"error": "POST /api/ack takes a JSON body "
+                                          "(Content-Type: application/json)"}, status_code=415)
+        body = await request.body()
+        try:
+            data = json.loads(body) if len(body) <= MAX_ACK_BODY else None
+        except ValueError:
+            data = None
+        epcs = data.get("epcs") if isinstance(data, dict) else None
+        if not isinstance(epcs, list) or not epcs or not all(isinstance(e, str) for e in epcs):
+            return JSONResponse({"error": 'POST /api/ack takes {"epcs": ["EPC", ...], "store": S, '
+                                          '"track": T} (store and track optional)'}, status_code=400)
+        store, track = data.get("store"), data.get("track")
+        if not all(v is None or isinstance(v, str) for v in (store, track)):
+            return JSONResponse({"error": "store and track must be strings"}, status_code=400)
+        cleared = query(inventory.acknowledge, epcs, store, track)
+        return JSONResponse({"cleared": cleared})
+
     def unknown(request: Request) -> JSONResponse:
-        return JSONResponse({"error": f"no such API path: {request.url.path} (the API: /api/sites, "
-                                      f"/api/tags, /api/tags/EPC, /api/moved, /api/runs)"},
-                            status_code=404)
+        return JSONResponse({"error": f"no such API path: {request.method} {request.url.path} "
+                                      f"(the API: {', '.join(API_PATHS)})"}, status_code=404)
 
     from starlette.middleware import Middleware
     from starlette.middleware.base import BaseHTTPMiddleware
@@ -164,7 +224,8 @@ def create_app(inventory: Inventory, *, token: str | None = None):
 
     routes = [Route("/", page), Route("/api/sites", sites), Route("/api/tags", tags),
               Route("/api/tags/{epc}", tag), Route("/api/moved", moved), Route("/api/runs", runs),
-              Route("/api/{rest:path}", unknown)]
+              Route("/api/state", state), Route("/api/ack", ack, methods=["POST"]),
+              Route("/api/{rest:path}", unknown, methods=["GET", "POST", "PUT", "DELETE", "PATCH"])]
     return Starlette(routes=routes, middleware=[Middleware(BaseHTTPMiddleware, dispatch=guard)],
                      exception_handlers={InputDataError: unavailable})
 

@@ -1,0 +1,93 @@
+"""What the inventory hands out: a tag on a track, a move, and lengths and times as the API gives them."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+LENGTH_COLUMNS = frozenset(("x", "y", "z", "cx", "cy", "cz", "region_cx", "region_cy", "region_cz"))
+MM_DIGITS = 3  # [m] positions and sizes are given to the millimetre in the API and the export
+
+
+def rounded_mm(value: float | None) -> float | None:
+    """A length [m] to the millimetre (None stays None)."""
+    return None if value is None else round(float(value), MM_DIGITS)
+
+
+def iso_time(t: float | None) -> str | None:
+    """Unix seconds as ISO 8601 in UTC (``2026-12-17T15:20:00Z``), None for None."""
+    if t is None:
+        return None
+    return datetime.fromtimestamp(float(t), tz=UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+@dataclass(frozen=True)
+class MoveRecord:
+    """A tag found outside the box it was last localized in on one track: where from, where to.
+
+    It stays open until a later run on that track localizes the tag within
+    its new box (``cleared_by`` "run N"), someone acknowledges it ("ack"), or
+    the tag moves again ("moved again"). Moves migrated from schema 3 have
+    no ``from`` position.
+    """
+
+    id: int
+    epc: str
+    store: str
+    track: str
+    t: float
+    from_run: int | None
+    to_run: int | None
+    from_position: tuple[float | None, float | None, float | None]
+    to_position: tuple[float | None, float | None, float | None]
+    cleared_at: float | None = None
+    cleared_by: str | None = None
+    label: str | None = None
+
+
+@dataclass(frozen=True)
+class TagRecord:
+    """A tag on one store's track: its latest position measured there, if any, and its open move.
+
+    ``x``, ``y``, ``z`` are in that track's frame and ``None`` for a tag the
+    track heard but never localized.
+    """
+
+    epc: str
+    x: float | None
+    y: float | None
+    z: float | None
+    cx: float | None
+    cy: float | None
+    cz: float | None
+    converged_at: float | None
+    last_seen: float
+    store: str
+    track: str
+    region: tuple[float | None, float | None, float | None] = (None, None, None)
+    label: str | None = None
+    first_seen: float | None = None
+    move: MoveRecord | None = None
+
+    @property
+    def moved(self) -> bool:
+        """An open move: the tag was found away from where it was before, and nobody has cleared it."""
+        return self.move is not None
+
+    @property
+    def localized(self) -> bool:
+        """This track has measured the tag's position."""
+        return self.x is not None
+
+
+MOVE_COLUMNS = ("m.id", "m.epc", "m.store", "m.track", "m.t", "m.from_run", "m.to_run", "m.from_x",
+                "m.from_y", "m.from_z", "m.to_x", "m.to_y", "m.to_z", "m.cleared_at",
+                "m.cleared_by", "g.label")
+
+
+def move_from_row(r: Sequence[Any]) -> MoveRecord:
+    """A move from a row of ``MOVE_COLUMNS``."""
+    return MoveRecord(r[0], r[1], r[2], r[3], r[4], r[5], r[6], tuple(r[7:10]), tuple(r[10:13]),
+                      r[13], r[14], r[15])
