@@ -23,7 +23,7 @@ def _names(text: str) -> tuple[str, ...]:
               help="sessions per planner and tag count")
 @click.option("--level", default=0.95, show_default=True, type=click.FloatRange(0, 1, min_open=True,
                                                                                max_open=True),
-              help="the share of located tag-steps the region is to hold")
+              help="the share of located tag-steps the region is to hold [0–1]")
 @click.option("--planners", default="random,spiral,greedy,ppo", show_default=True,
               help="comma-separated planners: ppo, greedy, lookahead, random, spiral")
 @click.option("--tags", default="5,15,30,50", show_default=True,

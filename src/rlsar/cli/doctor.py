@@ -23,7 +23,7 @@ class RigNotReady(RlsarError):
 @click.option("--scene", "scene_path", help="the sim reader's tags (default: the thesis store)")
 @click.option("--scan", is_flag=True,
               help="fly the track's middle line over a tag and measure the reader's phase")
-@click.option("--seed", default=0, type=int, help="seed of the sim reader")
+@click.option("--seed", default=0, show_default=True, type=int, help="seed of the sim reader")
 def doctor(track_url: str, reader_url: str | None, config_path: str, scene_path: str | None, scan: bool,
            seed: int) -> None:
     """Check a rig: grbl's settings and state, the reader, and (with --scan) its phase.

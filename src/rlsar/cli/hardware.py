@@ -67,7 +67,7 @@ def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,
 @click.option("--keys", "keys_dir", type=click.Path(path_type=Path),
               help="CurveZMQ key folder (rlsar keys); required beyond loopback")
 @click.option("--record", type=click.Path(path_type=Path), help="folder for every row, on the edge")
-@click.option("--seed", default=0, type=int, help="seed of the sim reader")
+@click.option("--seed", default=0, show_default=True, type=int, help="seed of the sim reader")
 @click.option("--max-scans", type=int, help="exit after this many scans (tests)")
 def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: str, bind: str,
          keys_dir: Path | None, record: Path | None, seed: int, max_scans: int | None) -> None:
@@ -119,7 +119,7 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed of the planner")
-@click.option("--timeout", "timeout_s", default=5.0, show_default=True, help="edge silence [s]")
+@click.option("--timeout", "timeout_s", default=5.0, show_default=True, help="give up after the edge is silent this long [s]")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @output_options
 def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
