@@ -78,6 +78,36 @@ def ray_map(fn: Callable[[Any], T], jobs: Sequence[Any], address: str, *,
         ray.shutdown()
 
 
+def parallel_map(fn: Callable[[Any], T], jobs: Sequence[Any], *, workers: int | None = None,
+                 ray_address: str | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> list[T]:
+    """``fn`` over ``jobs``, results in the order of ``jobs``: on a Ray cluster, or here.
+
+    Here, ``workers`` spawned processes (default: one per core) each run
+    their kernels on one thread; one worker runs the jobs in this process.
+    """
+    if ray_address is not None:
+        return ray_map(fn, jobs, ray_address, progress=progress)
+    workers = workers or os.cpu_count() or 1
+    results: list[Any] = [None] * len(jobs)
+    if workers == 1:
+        for i, job in enumerate(jobs):
+            results[i] = fn(job)
+            if progress:
+                progress(i + 1, len(jobs))
+        return results
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    with single_threaded_children() as context, \
+            ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = {pool.submit(fn, job): i for i, job in enumerate(jobs)}
+        for done, future in enumerate(as_completed(futures)):
+            results[futures[future]] = future.result()
+            if progress:
+                progress(done + 1, len(jobs))
+    return results
+
+
 RAY_PROBE_S = 5.0  # [s] a HOST:PORT that does not accept a connection within this is no cluster
 
 

@@ -119,7 +119,8 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed of the planner")
-@click.option("--timeout", "timeout_s", default=5.0, show_default=True, help="give up after the edge is silent this long [s]")
+@click.option("--timeout", "timeout_s", default=5.0, show_default=True,
+              help="give up after the edge is silent this long [s]")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @output_options
 def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,

@@ -165,8 +165,9 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
 @cli.command()
 @click.option("--out", required=True, type=click.Path(path_type=Path),
               help="folder for policy.zip, policy.json and learning_curve.png")
-@click.option("--timesteps", default=150_000, show_default=True, type=click.IntRange(min=1),
-              help="environment interactions (thesis §4.2)")
+@click.option("--timesteps", default=150_000, show_default=True, type=click.IntRange(min=0),
+              help="PPO's environment interactions (thesis §4.2); after --imitate, those of the "
+                   "fine-tune (0: none)")
 @click.option("--envs", type=click.IntRange(min=1), help="parallel environments (default: cores)")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed")
 @click.option("--scene", "scene_path", help="train on one scene (default: a random scene per episode)")
@@ -185,10 +186,18 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
               help="start from this policy.zip's weights (an older observation layout is padded)")
 @click.option("--critic-warmup", default=0, show_default=True, type=click.IntRange(min=0),
               help="first interactions in which only the value function learns (for --init-from)")
+@click.option("--imitate", "expert", type=click.Choice(["greedy", "lookahead"]),
+              help="first teach the policy this planner's choices (behaviour cloning, then DAgger "
+                   "rounds), then fine-tune it with PPO for --timesteps")
+@click.option("--imitation-rounds", default=4, show_default=True, type=click.IntRange(min=1),
+              help="imitation rounds: the first flown by the expert, each later one more by the policy")
+@click.option("--imitation-episodes", default=48, show_default=True, type=click.IntRange(min=1),
+              help="episodes flown in each imitation round")
 def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: str | None,
           max_steps: int, scene_pool: int, config_path: str, seeds: int, held_out_rounds: int,
-          ray_address: str | None, init_from: Path | None, critic_warmup: int) -> None:
-    """Train the PPO trajectory planner in the simulator (thesis §3.3)."""
+          ray_address: str | None, init_from: Path | None, critic_warmup: int, expert: str | None,
+          imitation_rounds: int, imitation_episodes: int) -> None:
+    """Train the PPO trajectory planner in the simulator (thesis §3.3), optionally from an expert."""
     import os
 
     from rlsar.planning.ppo import train as run_training
@@ -196,6 +205,20 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
 
     settings = load_settings(config_path)
     scene = load_scene(scene_path) if scene_path else None
+    if expert is not None:
+        if init_from is not None:
+            raise click.BadParameter("give --imitate or --init-from, not both (imitation makes the "
+                                     "policy the fine-tune starts from)", param_hint="--imitate")
+        init_from = _imitate(out, expert, settings, scene, imitation_rounds, imitation_episodes,
+                             seed=seed, max_steps=max_steps, workers=envs, ray_address=ray_address)
+        if timesteps == 0:
+            for name in ("policy.zip", "policy.json"):
+                (out / name).write_bytes(init_from.with_name(name).read_bytes())
+            click.echo(f"wrote {out}/policy.zip and policy.json (imitation only)", err=True)
+            return
+    elif timesteps == 0:
+        raise click.BadParameter("0 interactions train nothing (0 is for a fine-tune after "
+                                 "--imitate)", param_hint="--timesteps")
     if seeds > 1 or ray_address is not None:
         _train_seeds(out, list(range(seed, seed + seeds)), settings, held_out_rounds, ray_address,
                      timesteps=timesteps, envs=envs or os.cpu_count() or 1, scene=scene,
@@ -211,6 +234,21 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
                             scene_pool=scene_pool, init_from=init_from,
                             critic_warmup=critic_warmup, progress=progress)
     click.echo(f"wrote {path}, {out}/policy.json and {out}/learning_curve.png", err=True)
+
+
+def _imitate(out: Path, expert: str, settings, scene, rounds: int, episodes: int, **kwargs) -> Path:
+    """``train --imitate``: the imitation stage into ``out/imitation/``; the policy it made."""
+    from rlsar.planning.imitation import imitate
+
+    with click.progressbar(length=rounds * episodes, label=f"episodes imitating {expert}",
+                           file=sys.stderr) as bar:
+        def progress(done: int, total: int) -> None:
+            bar.update(min(done, total) - bar.pos)
+
+        path = imitate(out / "imitation", expert=expert, settings=settings, scene=scene,
+                       rounds=rounds, episodes=episodes, progress=progress, **kwargs)
+    click.echo(f"wrote {path} (imitation of {expert}); the PPO fine-tune starts from it", err=True)
+    return path
 
 
 def _train_seeds(out: Path, seeds: list[int], settings, held_out_rounds: int,

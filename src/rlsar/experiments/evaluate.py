@@ -9,9 +9,7 @@ plotted without the simulator.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,7 +22,7 @@ from rlsar.experiments.episode import run_episode
 from rlsar.experiments.results import NO_FILTER, Evaluation, RoundResult, box_score
 from rlsar.records import Scene, write_json
 from rlsar.session import DEFAULT_MAX_STEPS, StepEvent
-from rlsar.workers import single_threaded_children
+from rlsar.workers import parallel_map
 
 SCORE_DIGITS = 4  # decimals of the coverage scores kept in results.json
 
@@ -132,27 +130,9 @@ def evaluate(
     scenes = [scene] * rounds if isinstance(scene, Scene) else list(scene)
     if len(scenes) != rounds:
         raise ValueError(f"{rounds} rounds need {rounds} scenes, got {len(scenes)}")
-    workers = workers or os.cpu_count() or 1
-    results: list[RoundResult] = []
-    if ray_address is not None:
-        from rlsar.workers import ray_map
-
-        jobs = [(s, scenes[s.index], settings, max_steps) for s in specs]
-        results = ray_map(_run_round_args, jobs, ray_address, progress=progress)
-    elif workers == 1:
-        for i, spec in enumerate(specs):
-            results.append(run_round(spec, scenes[spec.index], settings, max_steps))
-            if progress:
-                progress(i + 1, len(specs))
-    else:
-        with single_threaded_children() as context, \
-                ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = [pool.submit(_run_round_args, (s, scenes[s.index], settings, max_steps))
-                       for s in specs]
-            for i, future in enumerate(as_completed(futures)):
-                results.append(future.result())
-                if progress:
-                    progress(i + 1, len(specs))
+    jobs = [(s, scenes[s.index], settings, max_steps) for s in specs]
+    results: list[RoundResult] = parallel_map(_run_round_args, jobs, workers=workers,
+                                              ray_address=ray_address, progress=progress)
     results.sort(key=lambda r: (r.planner, r.round))
     data = Evaluation(list(planners), rounds, seed, max_steps, _scene_label(scenes), results,
                       settings.sar.region_level, settings.convergence.box)

@@ -54,7 +54,20 @@ class GreedyPlanner:
         self._flown = np.zeros((0, 2))
 
     def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
-        """The candidate with the highest expected gain per metre."""
+        """The candidate with the highest expected gain per metre; its ground counts as flown."""
+        best = self.choose(state)
+        if any(not e.converged and e.position is not None for e in state.estimates):
+            self.flew(state.antenna, best)  # (the sweep before any tag is located never counted)
+        return best
+
+    def flew(self, start: tuple[float, float], end: tuple[float, float]) -> None:
+        """Count the straight scan from ``start`` to ``end`` as ground flown (aperture it has)."""
+        frac = (np.arange(SAMPLES_PER_SCAN) + 0.5) / SAMPLES_PER_SCAN
+        a, b = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+        self._flown = np.vstack([self._flown, a + frac[:, None] * (b - a)])
+
+    def choose(self, state: PlannerState) -> tuple[float, float]:
+        """The candidate with the highest expected gain per metre, nothing recorded (an expert's label)."""
         s = state.settings
         track = s.track
         todo = [e for e in state.estimates if not e.converged and e.position is not None]
@@ -105,9 +118,7 @@ class GreedyPlanner:
             gain += dop_gain
         score = gain / np.maximum(length, MIN_SCAN_M)  # a short scan costs as much as MIN_SCAN_M
         score[length < 1e-6] = -np.inf
-        k = int(np.argmax(score))
-        best = candidates[k]
-        self._flown = np.vstack([self._flown, pts[k]])
+        best = candidates[int(np.argmax(score))]
         return (float(best[0]), float(best[1]))
 
     def _novelty(self, pts: np.ndarray) -> np.ndarray:

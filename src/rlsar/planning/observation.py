@@ -135,3 +135,11 @@ def action_to_setpoint(action: np.ndarray, settings: Settings) -> tuple[float, f
     (x0, x1), (y0, y1) = settings.track.x, settings.track.y
     nx, ny = (float(np.clip(a, -1.0, 1.0)) for a in np.asarray(action, dtype=np.float64)[:2])
     return (x0 + (nx + 1.0) / 2.0 * (x1 - x0), y0 + (ny + 1.0) / 2.0 * (y1 - y0))
+
+
+def setpoint_to_action(setpoint: tuple[float, float], settings: Settings) -> np.ndarray:
+    """The action (n_x, n_y) in [−1, 1]² whose setpoint (:func:`action_to_setpoint`) this is."""
+    (x0, x1), (y0, y1) = settings.track.x, settings.track.y
+    nx = 2.0 * (setpoint[0] - x0) / max(x1 - x0, 1e-12) - 1.0
+    ny = 2.0 * (setpoint[1] - y0) / max(y1 - y0, 1e-12) - 1.0
+    return np.clip(np.array([nx, ny], dtype=np.float32), -1.0, 1.0)
