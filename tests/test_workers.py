@@ -95,3 +95,25 @@ def test_train_seeds_through_ray_gives_the_local_pick(ray_head, tmp_path):
     assert remote["init_from"] == local["init_from"] == "v1.zip"
     for seed in (0, 1):
         assert (tmp_path / "ray" / f"seed-{seed}" / "policy.zip").stat().st_size > 10_000
+
+
+@pytest.mark.slow  # two tiny imitations, one of them on the cluster
+def test_imitation_through_ray_gives_the_local_data_and_policy(ray_head, tmp_path):
+    import numpy as np
+    import torch
+
+    from rlsar.config import load_settings
+    from rlsar.planning.imitation import imitate
+
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    settings = load_settings(str(SMALL_WORLDS))
+    kwargs = {"expert": "greedy", "settings": settings, "rounds": 2, "episodes": 2, "max_steps": 2}
+    local = imitate(tmp_path / "local", workers=2, **kwargs)
+    remote = imitate(tmp_path / "ray", ray_address=ray_head, **kwargs)
+    for key in ("obs", "actions", "returns"):
+        np.testing.assert_array_equal(np.load(tmp_path / "local" / "imitation.npz")[key],
+                                      np.load(tmp_path / "ray" / "imitation.npz")[key])
+    a, b = (PPO.load(p, device="cpu").policy.state_dict() for p in (local, remote))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

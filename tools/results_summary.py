@@ -33,6 +33,43 @@ RUNS = (  # (title, folder under docs/, the command that made it)
 )
 
 
+BOUNDS = (  # (title, the planners' folder, the bound's folder, the command that made the bound)
+    ("Realistic radio: each planner against the hindsight bound, round by round",
+     "results-now/realistic-random", "results-now/realistic-bound",
+     "rlsar evaluate --scene random --config realistic --planners hindsight --rounds 10 --seed 0 "
+     "--out docs/results-now/realistic-bound"),
+    ("The calibrated world: each planner against the hindsight bound",
+     "results-now/calibrated-random", "results-now/calibrated-bound",
+     "rlsar evaluate --scene random --config calibrated --planners hindsight --rounds 10 --seed 0 "
+     "--out docs/results-now/calibrated-bound"),
+)
+
+
+def bound_table(data: Evaluation, bound: Evaluation) -> str:
+    """Per planner: its tags as a share of the bound's and its distance in bound distances.
+
+    Rounds pair by seed (the same scene and reader draws); shares are of the sums over the
+    rounds both flew, so a round with more tags weighs more.
+    """
+    best = {r.seed: r for r in bound.results if r.planner == "hindsight"}
+    lines = ["| planner | rounds | tags converged (mean) | the bound's | share of the bound's tags "
+             "| distance (mean) [m] | the bound's [m] | × the bound's distance |",
+             "|---|---|---|---|---|---|---|---|"]
+    for planner in data.planners:
+        rounds = [r for r in data.results if r.planner == planner and r.seed in best]
+        if not rounds:
+            continue
+        tags = sum(r.converged for r in rounds)
+        bound_tags = sum(best[r.seed].converged for r in rounds)
+        dist = sum(r.total_distance_m for r in rounds)
+        bound_dist = sum(best[r.seed].total_distance_m for r in rounds)
+        n = len(rounds)
+        lines.append(f"| {planner} | {n} | {tags / n:.1f} | {bound_tags / n:.1f} | "
+                     f"{100 * tags / max(bound_tags, 1):.0f} % | {dist / n:.2f} | {bound_dist / n:.2f} | "
+                     f"{dist / max(bound_dist, 1e-9):.2f} |")
+    return "\n".join(lines)
+
+
 def render() -> str:
     """The generated block, from the kept evaluations."""
     parts = [BEGIN]
@@ -42,6 +79,14 @@ def render() -> str:
                   f"{data.seed}–{data.seed + data.rounds - 1}, step limit {data.max_steps}; "
                   f"`results.json` in `docs/{folder}/`)", "", table(data), "",
                   coverage_table(data), ""]
+    for title, folder, bound_folder, command in BOUNDS:
+        path = ROOT / "docs" / bound_folder / "results.json"
+        if not path.exists():
+            continue
+        data = Evaluation.from_json(json.loads((ROOT / "docs" / folder / "results.json").read_text()))
+        bound = Evaluation.from_json(json.loads(path.read_text()))
+        parts += [f"### {title}", "", f"`{command}`, paired by seed with the rounds above "
+                  f"(`results.json` in `docs/{bound_folder}/`)", "", bound_table(data, bound), ""]
     parts.append(END)
     return "\n".join(parts)
 

@@ -63,3 +63,20 @@ def test_evaluate_runs_to_the_end_in_the_realistic_configuration(tmp_path):
     assert data["box"] == "region" and data["region_level"] == 0.95
     assert all(r["coverage"] and len(r["final"]) == 15 for r in data["results"])
     assert (out / "region_calibration.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_larger_store_gives_random_scenes_on_its_track(tmp_path, capsys):
+    from rlsar.sim.scene import evaluation_scenes
+
+    (scene,) = evaluation_scenes(1, seed=0, n_tags=50, track_x=6.0, track_y=2.0)
+    assert scene.track["x"] == [0.0, 6.0] and len(scene.tags) == 50
+    assert max(t.x for t in scene.tags) > 3.0 and all(0.0 <= t.x <= 6.0 for t in scene.tags)
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--scene", "random", "--tags", "6", "--track-size", "6x2", "--planners",
+                 "greedy", "--rounds", "1", "--max-steps", "1", "--workers", "1",
+                 "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", "--scene", "random", "--track-size", "6", "--out", str(out)]) == 2
+    assert "expected LENGTHxWIDTH in metres" in capsys.readouterr().err
+    assert main(["evaluate", "--scene", "random", "--track-size", "0.5x2", "--out", str(out)]) == 2
+    assert "each side must be 1 to 100 m" in capsys.readouterr().err

@@ -61,6 +61,8 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
                    "a new random 15-tag scene per round")
 @click.option("--tags", "n_tags", type=click.IntRange(min=1),
               help="tags of each random scene (with --scene random; default 15)")
+@click.option("--track-size", help="LENGTHxWIDTH [m] of each random scene's track (with --scene "
+                                   "random; default 3x2, the thesis' track), e.g. 6x2")
 @click.option("--planners", default="random,spiral", show_default=True,
               help=f"comma-separated planners: {PLANNER_HELP}")
 @click.option("--rounds", default=30, show_default=True, type=click.IntRange(min=1),
@@ -74,20 +76,22 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
                                            "(extra: ray)")
 @click.option("--out", required=True, type=click.Path(path_type=Path),
               help="folder for results.json, report.md and the figures")
-def evaluate(scene_path: str, n_tags: int | None, planners: str, rounds: int, seed: int,
-             max_steps: int, config_path: str, workers: int | None, ray_address: str | None,
-             out: Path) -> None:
+def evaluate(scene_path: str, n_tags: int | None, track_size: str | None, planners: str,
+             rounds: int, seed: int, max_steps: int, config_path: str, workers: int | None,
+             ray_address: str | None, out: Path) -> None:
     """Evaluate planners over many simulated rounds (thesis chapters 5 and 6)."""
     from rlsar.experiments.evaluate import evaluate as run_evaluation
     from rlsar.experiments.report import coverage_table, table
     from rlsar.planning.registry import make_planner
     from rlsar.sim.scene import evaluation_scenes, load_scene
 
-    if n_tags is not None and scene_path != "random":
-        raise click.BadParameter("applies only to --scene random", param_hint="--tags")
+    for given, hint in ((n_tags, "--tags"), (track_size, "--track-size")):
+        if given is not None and scene_path != "random":
+            raise click.BadParameter("applies only to --scene random", param_hint=hint)
+    length, width = _track_size(track_size) if track_size is not None else (3.0, 2.0)
     settings = load_settings(config_path)
-    scene = (evaluation_scenes(rounds, seed, n_tags or 15) if scene_path == "random"
-             else load_scene(scene_path))
+    scene = (evaluation_scenes(rounds, seed, n_tags or 15, track_x=length, track_y=width)
+             if scene_path == "random" else load_scene(scene_path))
     names = [p.strip() for p in planners.split(",") if p.strip()]
     if not names:
         raise click.BadParameter("give at least one planner", param_hint="--planners")
@@ -104,6 +108,21 @@ def evaluate(scene_path: str, n_tags: int | None, planners: str, rounds: int, se
     click.echo()
     click.echo(coverage_table(data))
     click.echo(f"wrote {out}/results.json, report.md and figures", err=True)
+
+
+def _track_size(text: str) -> tuple[float, float]:
+    """``6x2`` as (6.0, 2.0) [m]; each side from 1 to 100 m."""
+    import math
+
+    parts = text.lower().replace("×", "x").split("x")
+    try:
+        length, width = (float(v) for v in parts)
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: expected LENGTHxWIDTH in metres, e.g. 6x2",
+                                 param_hint="--track-size") from None
+    if not all(math.isfinite(v) and 1.0 <= v <= 100.0 for v in (length, width)):
+        raise click.BadParameter(f"{text!r}: each side must be 1 to 100 m", param_hint="--track-size")
+    return length, width
 
 
 @cli.command()

@@ -139,15 +139,18 @@ def random_scene(
 EVALUATION_STREAM = 0x5CE4E  # seeds evaluation scenes apart from every training draw
 
 
-def evaluation_scenes(count: int, seed: int, n_tags: int = 15) -> list[Scene]:
+def evaluation_scenes(count: int, seed: int, n_tags: int = 15, *, track_x: float = 3.0,
+                      track_y: float = 2.0) -> list[Scene]:
     """``count`` random scenes for evaluation: scene i is drawn from its own seed (seed + i).
 
     They come from a random stream of their own, so a policy trained on
-    generator draws (``ScanEnv``) has not seen them.
+    generator draws (``ScanEnv``) has not seen them. ``track_x`` × ``track_y``
+    [m] is each scene's track (the thesis' 3 × 2 m by default).
     """
     scenes = []
     for i in range(count):
-        scene = random_scene(n_tags, rng=np.random.default_rng([EVALUATION_STREAM, seed + i]))
+        scene = random_scene(n_tags, rng=np.random.default_rng([EVALUATION_STREAM, seed + i]),
+                             track_x=track_x, track_y=track_y)
         scenes.append(dataclasses.replace(scene, extra={**scene.extra, "name": f"random-{seed + i}"}))
     return scenes
 
