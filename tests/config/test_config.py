@@ -127,13 +127,10 @@ def test_geometry_that_cannot_localize_is_refused(table, needle):
     assert str(err.value).startswith(needle)
 
 
-def test_the_benchmark_patience_config_is_the_realistic_preset_with_patience():
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[2] / "configs" / "realistic_patience.toml"
-    with_patience = load_settings(path)
-    assert with_patience.convergence.patience == 4
-    assert with_patience.replace("convergence", patience=0) == load_settings("realistic")
+def test_the_realistic_preset_gives_up_after_four_idle_scans_and_the_others_never():
+    assert load_settings("realistic").convergence.patience == 4  # docs/benchmarks.md, "Stopping"
+    assert load_settings("calibrated").convergence.patience == 0
+    assert load_settings("thesis").convergence.patience == 0
 
 
 def test_a_file_that_names_no_base_builds_on_the_default_every_command_uses(tmp_path):
