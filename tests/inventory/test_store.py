@@ -59,17 +59,26 @@ def test_round_trip_moved_flag_history_and_export(inventory_target, tmp_path):
     inv.close()
 
 
-def test_an_older_database_is_migrated_and_a_newer_one_refused(inventory_target):
-    inv = Inventory(inventory_target)
+def _database_at(target, version):
+    """The database behind ``target`` rebuilt empty at an older schema version; a raw connection."""
+    from rlsar.inventory.schema import MIGRATIONS
+
+    inv = Inventory(target)
     id_column = inv.engine.id_column
     inv.close()
-    raw = _raw(inventory_target)
+    raw = _raw(target)
     for table in ("moves", "placements", "estimates", "tags", "runs", "meta"):
         raw.execute(f"DROP TABLE {table}")
-    for statement in SCHEMA_V1.format(id=id_column).split(";"):
-        if statement.strip():
-            raw.execute(statement)
-    raw.execute("INSERT INTO meta VALUES ('schema_version', '1')")
+    for script in (SCHEMA_V1, *(MIGRATIONS[v] for v in range(2, version + 1))):
+        for statement in script.format(id=id_column).split(";"):
+            if statement.strip():
+                raw.execute(statement)
+    raw.execute(f"INSERT INTO meta VALUES ('schema_version', '{version}')")
+    return raw
+
+
+def test_an_older_database_is_migrated_and_a_newer_one_refused(inventory_target):
+    raw = _database_at(inventory_target, 1)
     raw.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES ('X', 1, 1)")
     inv = Inventory(inventory_target)  # version 1 → 4: the region, the store, then placements
     assert inv.schema_version == SCHEMA_VERSION and [t.epc for t in inv.tags()] == ["X"]
@@ -388,19 +397,7 @@ def test_a_move_is_an_event_with_both_places_until_confirmed_acknowledged_or_mov
 
 def test_a_schema_3_database_keeps_its_positions_and_moved_flags(inventory_target):
     """Version 3 kept one row per tag with its position and a moved flag; 4 makes places and moves."""
-    from rlsar.inventory.schema import MIGRATIONS
-
-    inv = Inventory(inventory_target)
-    id_column = inv.engine.id_column
-    inv.close()
-    raw = _raw(inventory_target)
-    for table in ("moves", "placements", "estimates", "tags", "runs", "meta"):
-        raw.execute(f"DROP TABLE {table}")
-    for script in (SCHEMA_V1, MIGRATIONS[2], MIGRATIONS[3]):
-        for statement in script.format(id=id_column).split(";"):
-            if statement.strip():
-                raw.execute(statement)
-    raw.execute("INSERT INTO meta VALUES ('schema_version', '3')")
+    raw = _database_at(inventory_target, 3)
     raw.execute("INSERT INTO runs (started_at, command, site, track) VALUES (1, 'simulate', 'st', 'tr')")
     raw.execute("INSERT INTO tags (epc, first_seen, last_seen, x, y, z, cx, cy, cz, converged_at, "
                 "moved, moved_at, site, track, label) VALUES ('M', 1, 5, 1.5, 0.5, 0.2, 0.1, 0.1, "
