@@ -33,15 +33,21 @@ RUNS = (  # (title, folder under docs/, the command that made it)
 )
 
 
-BOUNDS = (  # (title, the planners' folder, the bound's folder, the command that made the bound)
+BOUNDS = (  # (title, the planners' folder, the bound's folder, the bound's command, the planners')
     ("Realistic radio: each planner against the hindsight bound, round by round",
      "results-now/realistic-random", "results-now/realistic-bound",
      "rlsar evaluate --scene random --config realistic --planners hindsight --rounds 10 --seed 0 "
-     "--out docs/results-now/realistic-bound"),
+     "--out docs/results-now/realistic-bound", None),
     ("The calibrated world: each planner against the hindsight bound",
      "results-now/calibrated-random", "results-now/calibrated-bound",
      "rlsar evaluate --scene random --config calibrated --planners hindsight --rounds 10 --seed 0 "
-     "--out docs/results-now/calibrated-bound"),
+     "--out docs/results-now/calibrated-bound", None),
+    ("A larger store: a 6 × 2 m track with 50 tags, realistic radio",
+     "results-now/large-realistic", "results-now/large-bound",
+     "rlsar evaluate --scene random --tags 50 --track-size 6x2 --config realistic --planners "
+     "hindsight --rounds 10 --seed 0 --out docs/results-now/large-bound",
+     "rlsar evaluate --scene random --tags 50 --track-size 6x2 --config realistic --planners "
+     "ppo,greedy,spiral --rounds 10 --seed 0 --out docs/results-now/large-realistic"),
 )
 
 
@@ -79,14 +85,16 @@ def render() -> str:
                   f"{data.seed}–{data.seed + data.rounds - 1}, step limit {data.max_steps}; "
                   f"`results.json` in `docs/{folder}/`)", "", table(data), "",
                   coverage_table(data), ""]
-    for title, folder, bound_folder, command in BOUNDS:
+    for title, folder, bound_folder, command, planners_command in BOUNDS:
         path = ROOT / "docs" / bound_folder / "results.json"
         if not path.exists():
             continue
         data = Evaluation.from_json(json.loads((ROOT / "docs" / folder / "results.json").read_text()))
         bound = Evaluation.from_json(json.loads(path.read_text()))
-        parts += [f"### {title}", "", f"`{command}`, paired by seed with the rounds above "
-                  f"(`results.json` in `docs/{bound_folder}/`)", "", bound_table(data, bound), ""]
+        paired = (f"paired by seed with `{planners_command}` (`docs/{folder}/`)" if planners_command
+                  else "paired by seed with the rounds above")
+        parts += [f"### {title}", "", f"`{command}`, {paired} (`results.json` in "
+                  f"`docs/{bound_folder}/`)", "", bound_table(data, bound), ""]
     parts.append(END)
     return "\n".join(parts)
 
