@@ -32,6 +32,8 @@ class PlannerState:
         step: planner steps taken so far (0 right after τ_init).
         settings: the session's settings (track bounds, convergence criteria).
         max_steps: planner steps the session allows after τ_init.
+        path: every vertex the antenna has flown through, τ_init's start first
+            and the current position last [m] (empty where not known).
     """
 
     estimates: tuple[TagEstimate, ...]
@@ -40,6 +42,7 @@ class PlannerState:
     step: int
     settings: Settings
     max_steps: int = DEFAULT_MAX_STEPS
+    path: tuple[tuple[float, float], ...] = ()
 
 
 class Planner(Protocol):

@@ -123,6 +123,7 @@ class Session:
         self.started = False
         self._localized: dict[str, TagEstimate] = {}
         self._last_progress = 0  # the last step that localized a target (τ_init is step 0)
+        self._path: tuple[tuple[float, float], ...] = ()  # every vertex flown, in order
 
     @property
     def converged(self) -> int:
@@ -156,7 +157,7 @@ class Session:
     def state(self) -> PlannerState:
         """What the planner sees now."""
         return PlannerState(self.estimates, self.scanner.position, self.distance_m, self.steps,
-                            self.settings, self.max_steps)
+                            self.settings, self.max_steps, self._path)
 
     def fork(self, scanner: Scanner, *, detached: bool = False) -> Session:
         """An independent copy of the session as it stands, scanning with ``scanner``.
@@ -215,6 +216,7 @@ class Session:
         log = self.scanner.scan(trajectory)
         path = (start, *[(m.x, m.y) for m in trajectory])
         length = path_length_m(path)
+        self._path = (*self._path, *(path if not self._path else path[1:]))
         self.distance_m += length
         current = self.localizer.update(log)
         for e in current:

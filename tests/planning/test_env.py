@@ -28,7 +28,9 @@ def test_observation_of_a_hand_built_state():
         _est("done", (1.0, 1.0, 0.5), converged=True),
         _est("lost", None, interval=(np.inf, np.inf, np.inf)),
     ]
-    obs = build_observation(PlannerState(tuple(estimates), (1.5, 0.5), 36.0, 3, s), n_tags=5)
+    flown = ((0.0, 0.0), (3.0, 0.0), (1.5, 0.5))
+    obs = build_observation(PlannerState(tuple(estimates), (1.5, 0.5), 36.0, 3, s, path=flown),
+                            n_tags=5)
     expected = np.array([
         0.0, 0.0, 0.1, 0.2, 0.0,           # near: x 1.5 -> 0, y 1.0 -> 0, cx 0.3/3, cy 0.4/2
         14 / 15, 0.9, 0.1, 0.3, 0.0,       # far
@@ -44,7 +46,19 @@ def test_observation_of_a_hand_built_state():
         -1.0, -1.0, -1.0, -1.0,                                             # padding
         -1.0, -1.0, -1.0, -1.0,
     ], dtype=np.float32)
-    np.testing.assert_allclose(obs, expected, atol=1e-6)
+    np.testing.assert_allclose(obs[:len(expected)], expected, atol=1e-6)
+    # version 4: 8 x 4 cells of 0.375 x 0.5 m, x-major; an open tag fills half a cell
+    tags_map, flown_map = (obs[len(expected) + 32 * i: len(expected) + 32 * (i + 1)].reshape(8, 4)
+                           for i in range(2))
+    want_tags = np.zeros((8, 4))
+    want_tags[4, 2] = want_tags[7, 3] = 0.5  # near (1.5, 1.0) and far (2.9, 1.9)
+    np.testing.assert_allclose(tags_map, want_tags, atol=1e-6)
+    # 0.375 m along y = 0 in every bottom cell, of 0.875 m; the way back crosses cells 4..7 then 4
+    assert np.all(flown_map[:4, 0] == pytest.approx(0.375 / 0.875, abs=0.02))
+    back = math.hypot(1.5, 0.5)  # (3, 0) -> (1.5, 0.5): 1.58 m over cells x 4..7, y 0
+    assert flown_map[4:, 0].sum() * 0.875 == pytest.approx(4 * 0.375 + back, abs=0.02)
+    assert flown_map[:, 1:].sum() == pytest.approx(0.0, abs=1e-3)
+    assert len(obs) == len(expected) + 64
     assert action_to_setpoint(np.array([-1.0, 1.0]), s) == (0.0, 2.0)
 
 
@@ -54,7 +68,7 @@ def test_observation_measures_the_box_that_decides_convergence():
                        region=(0.15, 0.3, 4.8))
     obs = build_observation(PlannerState((tall,), (1.5, 1.0), 0.0, 0, s), n_tags=1)
     # the interval is small (c_x = 0.1 / 3), but the region is 8x the height bound
-    np.testing.assert_allclose(obs[-4:], [-1 / 3, 0.0, 1.0, -1.0], atol=1e-6)
+    np.testing.assert_allclose(obs[5 + 6: 5 + 6 + 4], [-1 / 3, 0.0, 1.0, -1.0], atol=1e-6)
 
 
 def test_scan_penalty_of_eq_3_16():
@@ -95,7 +109,7 @@ def test_registered_id_makes_the_env():
 
     env = gym.make("rlsar/Scan-v0", scene=TINY, max_steps=1)
     obs, _ = env.reset(seed=0)
-    assert obs.shape == (51,)  # 5 tags × 5 + 6, then 5 tags × 4 (version 3)
+    assert obs.shape == (115,)  # 5 tags × 5 + 6, 5 tags × 4 (version 3), two 8 × 4 maps (4)
     _, _, term, trunc, _ = env.step(np.zeros(2, dtype=np.float32))
     assert term or trunc
 

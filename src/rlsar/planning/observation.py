@@ -11,7 +11,12 @@ each is from eq. 3.13's bounds on the box that decides convergence
 (q_x, q_y, q_z, q_dop), q = log2(size / bound) / 3 capped to [−1, 1], so
 0 is the bound, −1 an eighth of it and 1 eight times it. The thesis' c_x,
 c_y say nothing of the height, which is what keeps most open tags open in
-the realistic preset (docs/history.md). Every entry lies in [−1, 1]:
+the realistic preset (docs/history.md). Version 4 appends two maps of the
+whole track, ``MAP_CELLS`` cells each (x-major), so that the policy sees
+every open tag however many there are, and the ground already flown: the
+open located tags in each cell (``TAGS_PER_FULL_CELL`` of them give 1) and
+the metres flown through it, τ_init included (its width plus its height
+give 1). Every entry lies in [−1, 1]:
 
 - positions x, y (estimates and antenna) map the track bounds onto [−1, 1];
 - c_x, c_y are divided by the region's extent and capped at 1 (∞ → 1);
@@ -43,18 +48,26 @@ DISTANCE_SCALE_M = 180.0  # [m]
 GLOBAL_FEATURES = 6  # s_total, a_x, a_y, open share, never-located share, steps left
 BOUND_FEATURES_PER_TAG = 4  # version 3: q_x, q_y, q_z, q_dop
 BOUND_OCTAVES = 3.0  # q = ±1 at 2**±3 times the bound
-OBSERVATION_VERSION = 3  # bump when the layout changes; saved with every trained policy
+MAP_CELLS = (8, 4)  # version 4: cells of the open-tag and flown maps along x and y
+TAGS_PER_FULL_CELL = 2.0  # open located tags that fill a cell of the open-tag map
+PATH_SAMPLE_M = 0.01  # [m] spacing at which the flown path is sampled into the flown map
+OBSERVATION_VERSION = 4  # bump when the layout changes; saved with every trained policy
+
+
+def _size_v3(n_tags: int) -> int:
+    return (FEATURES_PER_TAG + BOUND_FEATURES_PER_TAG) * n_tags + GLOBAL_FEATURES
 
 
 def observation_size(n_tags: int = N_TAGS) -> int:
-    """Length of the state vector, 5N + 6 + 4N."""
-    return (FEATURES_PER_TAG + BOUND_FEATURES_PER_TAG) * n_tags + GLOBAL_FEATURES
+    """Length of the state vector, 5N + 6 + 4N + 2·cells."""
+    return _size_v3(n_tags) + 2 * MAP_CELLS[0] * MAP_CELLS[1]
 
 
 OBSERVATION_SIZES = {  # entries of each layout version; later versions append to earlier ones
     1: lambda n: FEATURES_PER_TAG * n + 3,
     2: lambda n: FEATURES_PER_TAG * n + GLOBAL_FEATURES,
-    3: observation_size,
+    3: _size_v3,
+    4: observation_size,
 }
 
 
@@ -84,8 +97,33 @@ def bound_excess(estimate: TagEstimate, criteria: ConvergenceConfig) -> tuple[fl
     return tuple(_to_bound(v, b) for v, b in zip(sizes, bounds, strict=True))
 
 
+def scene_maps(state: PlannerState) -> tuple[np.ndarray, np.ndarray]:
+    """Version 4's maps over the track, each of shape ``MAP_CELLS``: open located tags, ground flown."""
+    (x0, x1), (y0, y1) = state.settings.track.x, state.settings.track.y
+    nx, ny = MAP_CELLS
+    edges = (np.linspace(x0, x1, nx + 1), np.linspace(y0, y1, ny + 1))
+    located = np.array([e.position[:2] for e in state.estimates
+                        if not e.converged and e.position is not None]).reshape(-1, 2)
+    tags, _, _ = np.histogram2d(np.clip(located[:, 0], x0, x1), np.clip(located[:, 1], y0, y1),
+                                bins=edges)
+    flown = np.zeros(MAP_CELLS)
+    path = np.asarray(state.path, dtype=float).reshape(-1, 2)
+    if len(path) > 1:
+        seg = np.diff(path, axis=0)
+        length = np.hypot(seg[:, 0], seg[:, 1])
+        counts = np.maximum(1, np.ceil(length / PATH_SAMPLE_M).astype(int))
+        which = np.repeat(np.arange(len(seg)), counts)
+        frac = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + 0.5) \
+            / np.repeat(counts, counts)
+        pts = path[which] + frac[:, None] * seg[which]
+        flown, _, _ = np.histogram2d(np.clip(pts[:, 0], x0, x1), np.clip(pts[:, 1], y0, y1),
+                                     bins=edges, weights=(length / counts)[which])
+    cell = (x1 - x0) / nx + (y1 - y0) / ny
+    return (np.minimum(tags / TAGS_PER_FULL_CELL, 1.0), np.minimum(flown / cell, 1.0))
+
+
 def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
-    """The eq. 3.14 state of what the planner sees (layout version 3), float32, shape (9N + 6,)."""
+    """The eq. 3.14 state of what the planner sees (layout version 4), float32, shape (9N + 6 + 64,)."""
     estimates: Sequence[TagEstimate] = state.estimates
     settings, distance_m = state.settings, state.distance_m
     (x0, x1), (y0, y1) = settings.track.x, settings.track.y
@@ -127,6 +165,11 @@ def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
     out[g + 3] = len(open_tags) / total
     out[g + 4] = unseen / total
     out[g + 5] = float(np.clip((budget - state.step) / budget, 0.0, 1.0))
+    tags_map, flown_map = scene_maps(state)
+    cells = tags_map.size
+    start = _size_v3(n_tags)
+    out[start:start + cells] = tags_map.ravel()
+    out[start + cells:start + 2 * cells] = flown_map.ravel()
     return out
 
 
