@@ -202,3 +202,32 @@ def test_bound_gap_is_zero_at_convergence_one_when_never_located_and_counts_only
         tall = dataclasses.replace(tall, interval=tall.region)
     assert bound_gap(tall, criteria) == pytest.approx((1 / 3) / 4)  # only z: log2(2) / 3
     assert bound_gap(dataclasses.replace(tall, converged=True), criteria) == 0.0
+
+
+@pytest.mark.parametrize("flip_x,flip_y", [(True, False), (False, True), (True, True)])
+def test_a_mirrored_state_gives_the_mirrored_observation(flip_x, flip_y):
+    """Imitation's augmentation: mirroring the observation equals observing the mirrored state.
+
+    The path runs along the track's border and along inner cell edges (x = 1.5, y = 1.0).
+    """
+    from rlsar.planning.observation import mirrored, setpoint_to_action
+
+    s = Settings()
+    rng = np.random.default_rng(5)
+
+    def mirror(p):
+        x, y = p[0], p[1]
+        return (3.0 - x if flip_x else x, 2.0 - y if flip_y else y, *p[2:])
+
+    estimates = [_est(f"T{i}", tuple(rng.uniform([0.1, 0.1, 0.1], [2.9, 1.9, 1.5])),
+                      interval=tuple(rng.uniform(0.05, 0.8, 3)), converged=i % 4 == 3)
+                 for i in range(9)] + [_est("lost", None, interval=(np.inf,) * 3)]
+    path = ((0.0, 0.0), (3.0, 0.0), (3.0, 2.0), (1.5, 2.0), (1.5, 1.0), (2.0, 1.0), (1.1, 0.7))
+    state = PlannerState(tuple(estimates), (1.1, 0.7), 14.0, 2, s, path=path)
+    twin = PlannerState(tuple(dataclasses.replace(e, position=None if e.position is None
+                                                  else mirror(e.position)) for e in estimates),
+                        mirror((1.1, 0.7)), 14.0, 2, s, path=tuple(mirror(p) for p in path))
+    action = setpoint_to_action((2.4, 0.3), s)
+    obs, act = mirrored(build_observation(state)[None], action[None], flip_x=flip_x, flip_y=flip_y)
+    np.testing.assert_allclose(obs[0], build_observation(twin), atol=1e-5)
+    np.testing.assert_allclose(act[0], setpoint_to_action(mirror((2.4, 0.3)), s), atol=1e-6)

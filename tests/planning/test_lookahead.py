@@ -46,3 +46,32 @@ def test_lookahead_flies_a_real_track_session(tmp_path):
     assert rc == 0
     data = json.loads(out.read_text())
     assert data["planner"] == "lookahead" and data["steps"] == 1
+
+
+def test_the_belief_puts_tags_inside_their_regions_and_adds_scans_across_open_tags():
+    from rlsar.planner import PlannerState
+    from rlsar.planning.lookahead import MAX_SPREAD_M, LookaheadPlanner
+    from rlsar.sar.localizer import TagEstimate
+
+    settings = load_settings("realistic")
+    tight = TagEstimate("tight", (1.0, 1.0, 0.5), (0.02, 0.02, 0.02), 0.01, False, 10, 10,
+                        region=(0.04, 0.06, 0.2))
+    wide = TagEstimate("wide", (2.9, 0.1, 1.5), (1.0, 1.0, 1.0), 0.5, False, 10, 10,
+                       region=(float("inf"), 2.0, 3.0))
+    planner = LookaheadPlanner(draws=200)
+    planner.reset(settings, rng=np.random.default_rng(0))
+    scenes = planner.imagined_scenes([tight, wide], settings)
+    points = np.array([[(t.x, t.y, t.z) for t in s.tags] for s in scenes])  # (draws, tags, 3)
+    assert np.all(np.abs(points[:, 0] - tight.position) <= np.array(tight.region) / 2 + 1e-12)
+    assert np.ptp(points[:, 0, 2]) > 0.15  # spread over the height the region leaves open
+    spread = np.abs(points[:, 1] - wide.position)
+    assert np.all(spread <= MAX_SPREAD_M / 2 + 1e-12)  # an infinite or wide region is capped
+    assert np.all((points[:, 1, 0] <= 3.0) & (points[:, 1, 2] <= settings.region.z[1]))  # inside
+    state = PlannerState((tight, wide), (0.0, 1.0), 6.0, 0, settings)
+    candidates = planner.candidates(state)
+    assert (1.0, 1.0) in candidates  # over the tag ...
+    assert (1.4, 1.0) in candidates  # ... and across it, on the line from the antenna
+    assert all(np.hypot(x, y - 1.0) >= 0.5 for x, y in candidates)
+    # the grid less the two points within 0.5 m of (0, 1), and the four tag scans less one: the
+    # scan past the wide tag is clipped onto the grid's corner (3, 0)
+    assert len(candidates) == len(set(candidates)) == 18 + 4 - 1

@@ -14,6 +14,9 @@ Ross, Gordon and Bagnell, 2011), so that the policy learns to recover from
 states its own mistakes lead to. The critic is fitted to the episodes'
 discounted returns (eq. 3.15–3.16), so that a PPO fine-tune from the result
 (``train --init-from``) starts from a value function that knows the task.
+Both are fitted on every labelled state and on its three mirror images
+across the track's centre lines (the problem is symmetric:
+:func:`~rlsar.planning.observation.mirrored`).
 
 Episodes draw their worlds from ``[train]`` (both presets, read rates, tag
 counts) like PPO's, and run in parallel processes or on a Ray cluster.
@@ -34,7 +37,7 @@ import numpy as np
 from rlsar.config import DEFAULT_MAX_STEPS, Settings, settings_to_dict
 from rlsar.errors import ConfigError, optional_import
 from rlsar.planner import SessionAwarePlanner
-from rlsar.planning.observation import N_TAGS, OBSERVATION_VERSION, setpoint_to_action
+from rlsar.planning.observation import N_TAGS, OBSERVATION_VERSION, mirrored, setpoint_to_action
 from rlsar.records import Scene
 from rlsar.workers import parallel_map
 
@@ -133,6 +136,15 @@ def _new_model(settings: Settings, scene: Scene | None, max_steps: int, seed: in
     return sb3.PPO("MlpPolicy", env, batch_size=MINIBATCH, seed=seed, verbose=0, device="cpu")
 
 
+def with_mirrors(obs: np.ndarray, actions: np.ndarray, returns: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The labelled states and their three mirror images across the track's centre lines."""
+    views = [mirrored(obs, actions, flip_x=fx, flip_y=fy) for fx in (False, True)
+             for fy in (False, True)]
+    return (np.concatenate([o for o, _ in views]), np.concatenate([a for _, a in views]),
+            np.tile(returns, len(views)))
+
+
 def fit(model: Any, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray, *,
         epochs: int = EPOCHS, seed: int = 0) -> float:
     """Fit the actor to the expert's actions and the critic to the returns; the last epoch's loss."""
@@ -202,7 +214,8 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
         done += episodes
         for key in data:
             data[key].extend(r[key] for r in results)
-        loss = fit(model, *(np.concatenate(data[key]) for key in ("obs", "actions", "returns")),
+        loss = fit(model, *with_mirrors(*(np.concatenate(data[key])
+                                          for key in ("obs", "actions", "returns"))),
                    seed=seed + k)
         history.append(ImitationRound(
             k, share, episodes, int(sum(len(r["returns"]) for r in results)),

@@ -1,18 +1,25 @@
-"""Model-predictive planning on the session's own estimates (beyond the thesis).
+"""Model-predictive planning on what the session believes (beyond the thesis).
 
 The hindsight bound shows that where to scan is worth most under realistic
 radio, and that its plans hold for reader draws it never saw
 (docs/history.md). This planner asks the same question with what a real
-session knows: before each step it puts every open tag where the localizer
-now estimates it, simulates a scan to each candidate setpoint with the
-session's reader model (:class:`~rlsar.sim.scanner.SimScanner` on that
-imagined scene, the same random draws for every candidate), adds the
-imagined reads to a detached copy of the session (its real reads kept,
+session knows. Before each step it draws ``DRAWS`` imagined scenes: every
+open located tag is put at a point drawn uniformly inside its confidence
+region (the box of ``[convergence] box``'s coverage around the estimate,
+clipped to the localization volume and capped at ``MAX_SPREAD_M``). For each
+candidate it simulates the scan there in every imagined scene with the
+session's reader model (:class:`~rlsar.sim.scanner.SimScanner`; the same
+scenes and reader draws for every candidate), adds the imagined reads to a
+detached copy of the session (its real reads kept,
 :meth:`~rlsar.session.Session.fork`), and flies the candidate that localizes
-the most tags (eq. 3.13) per metre; where none would, the one that shrinks
-the open tags' regions most per metre. It needs the session, so the
-simulator and ``rlsar run`` both attach it; the model costs one simulated
-scan per candidate and step.
+the most tags (eq. 3.13) per metre, averaged over the draws; where none
+would, the one that shrinks the open tags' regions most per metre.
+
+The candidates are the 5 × 4 setpoint grid and, for each of the
+``NEAR_TAGS`` open tags nearest the antenna, two short scans: to the point
+over the tag, and ``OVERSHOOT_M`` past it on the same line (the scan that
+crosses over a tag gives the aperture on both sides, which its height
+needs). One planning step costs ``DRAWS`` simulated scans per candidate.
 """
 
 from __future__ import annotations
@@ -29,46 +36,87 @@ from rlsar.records import Scene, SceneTag
 from rlsar.sar.localizer import TagEstimate
 
 SHRINK_WEIGHT = 0.25  # weight of the open tags' mean e-fold region shrink, against 1 per tag localized
+DRAWS = 3  # imagined scenes (tags drawn in their regions, with their own reader draws) per step
+MAX_SPREAD_M = 0.5  # [m] a region wider than this along an axis is drawn over this width
+NEAR_TAGS = 4  # open tags nearest the antenna that get their own short scans
+OVERSHOOT_M = 0.4  # [m] how far past a tag the crossing scan goes
 
 
 class LookaheadPlanner:
-    """The candidate scan that localizes most per metre in a model of the estimates (``lookahead``)."""
+    """The candidate scan that localizes most per metre in the session's belief (``lookahead``)."""
 
     name = "lookahead"
     simulation_only = False  # it models the scene from estimates: a real session can attach it
 
-    def __init__(self) -> None:
+    def __init__(self, draws: int = DRAWS) -> None:
+        self.draws = draws
         self._session: Any = None
         self._rng = np.random.default_rng(0)
 
     def attach(self, session: Any) -> None:
-        """The session it plans for (its localizer is forked for every candidate)."""
+        """The session it plans for (its localizer is forked for every candidate and draw)."""
         self._session = session
 
     def reset(self, settings: Settings, *, rng: np.random.Generator) -> None:
-        """Take the round's randomness for the model's reader draws."""
+        """Take the round's randomness for the imagined scenes and reader draws."""
         self._rng = rng
 
+    def candidates(self, state: PlannerState) -> list[tuple[float, float]]:
+        """The grid, then a scan to and a scan across each of the nearest open tags, all ≥ MIN_SCAN_M long."""
+        track, here = state.settings.track, state.antenna
+        points = list(setpoint_grid(track))
+        located = [e for e in state.estimates if not e.converged and e.position is not None]
+        located.sort(key=lambda e: (math.dist(here, e.position[:2]), e.epc))
+        for e in located[:NEAR_TAGS]:
+            over = np.array(e.position[:2])
+            away = over - np.asarray(here)
+            norm = float(np.linalg.norm(away))
+            past = over + (away / norm if norm > 1e-9 else np.array([1.0, 0.0])) * OVERSHOOT_M
+            for p in (over, past):
+                points.append((float(np.clip(p[0], *track.x)), float(np.clip(p[1], *track.y))))
+        unique = dict.fromkeys((round(x, 6), round(y, 6)) for x, y in points)
+        return [c for c in unique if math.dist(here, c) >= MIN_SCAN_M]
+
+    def imagined_scenes(self, located: list[TagEstimate], settings: Settings) -> list[Scene]:
+        """``draws`` scenes, each tag drawn uniformly in its region (capped, inside the volume)."""
+        region, box = settings.region, settings.convergence.box
+        lo = np.array([region.x[0], region.y[0], region.z[0]])
+        hi = np.array([region.x[1], region.y[1], region.z[1]])
+        scenes = []
+        for _ in range(self.draws):
+            tags = []
+            for e in located:
+                spread = np.minimum(np.nan_to_num(np.asarray(e.box(box)), posinf=MAX_SPREAD_M),
+                                    MAX_SPREAD_M)
+                point = np.asarray(e.position) + self._rng.uniform(-0.5, 0.5, 3) * spread
+                tags.append(SceneTag(e.epc, *np.clip(point, lo, hi).tolist()))
+            scenes.append(Scene(tuple(tags)))
+        return scenes
+
     def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
-        """The candidate with the best modelled gain per metre."""
+        """The candidate with the best modelled gain per metre, averaged over the draws."""
         from rlsar.sim.scanner import SimScanner
 
         here = state.antenna
-        candidates = [c for c in setpoint_grid(state.settings.track) if math.dist(here, c) >= MIN_SCAN_M]
+        candidates = self.candidates(state)
         located = [e for e in state.estimates if not e.converged and e.position is not None]
         if self._session is None or not located:  # nothing to model: cover the most new ground
             return max(candidates, key=lambda c: math.dist(here, c))
-        scene = Scene(tuple(SceneTag(e.epc, *e.position) for e in located))
-        seed = int(self._rng.integers(2**63))
-        model = SimScanner(scene, state.settings, rng=np.random.default_rng(seed), start=here)
+        models = [SimScanner(scene, state.settings, rng=np.random.default_rng(0), start=here)
+                  for scene in self.imagined_scenes(located, state.settings)]
+        seeds = [int(s) for s in self._rng.integers(2**63, size=len(models))]
         before = {e.epc: e for e in located}
         best, best_score = candidates[0], -math.inf
         for c in candidates:
-            twin = self._session.fork(model.fork(np.random.default_rng(seed)), detached=True)
-            twin.advance(c)
-            gained = twin.converged - self._session.converged
-            shrink = sum(_log_shrink(before[e.epc], e) for e in twin.estimates if e.epc in before)
-            score = (gained + SHRINK_WEIGHT * shrink / len(located)) / math.dist(here, c)
+            score = 0.0
+            for model, seed in zip(models, seeds, strict=True):
+                twin = self._session.fork(model.fork(np.random.default_rng(seed)), detached=True)
+                twin.advance(c)
+                gained = twin.converged - self._session.converged
+                shrink = sum(_log_shrink(before[e.epc], e) for e in twin.estimates
+                             if e.epc in before)
+                score += gained + SHRINK_WEIGHT * shrink / len(located)
+            score /= len(models) * math.dist(here, c)
             if score > best_score:
                 best, best_score = c, score
         return best

@@ -50,7 +50,6 @@ BOUND_FEATURES_PER_TAG = 4  # version 3: q_x, q_y, q_z, q_dop
 BOUND_OCTAVES = 3.0  # q = ±1 at 2**±3 times the bound
 MAP_CELLS = (8, 4)  # version 4: cells of the open-tag and flown maps along x and y
 TAGS_PER_FULL_CELL = 2.0  # open located tags that fill a cell of the open-tag map
-PATH_SAMPLE_M = 0.01  # [m] spacing at which the flown path is sampled into the flown map
 OBSERVATION_VERSION = 4  # bump when the layout changes; saved with every trained policy
 
 
@@ -108,18 +107,34 @@ def scene_maps(state: PlannerState) -> tuple[np.ndarray, np.ndarray]:
                                 bins=edges)
     flown = np.zeros(MAP_CELLS)
     path = np.asarray(state.path, dtype=float).reshape(-1, 2)
-    if len(path) > 1:
-        seg = np.diff(path, axis=0)
-        length = np.hypot(seg[:, 0], seg[:, 1])
-        counts = np.maximum(1, np.ceil(length / PATH_SAMPLE_M).astype(int))
-        which = np.repeat(np.arange(len(seg)), counts)
-        frac = (np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts) + 0.5) \
-            / np.repeat(counts, counts)
-        pts = path[which] + frac[:, None] * seg[which]
-        flown, _, _ = np.histogram2d(np.clip(pts[:, 0], x0, x1), np.clip(pts[:, 1], y0, y1),
-                                     bins=edges, weights=(length / counts)[which])
+    for a, b in zip(path[:-1], path[1:], strict=True):  # each segment cut where it crosses a cell edge
+        step = b - a
+        cuts = [0.0, 1.0]
+        for axis in (0, 1):
+            if abs(step[axis]) > 1e-12:
+                t = (edges[axis][1:-1] - a[axis]) / step[axis]
+                cuts.extend(t[(t > 0.0) & (t < 1.0)])
+        cuts = np.unique(cuts)
+        mid = a + ((cuts[:-1] + cuts[1:]) / 2)[:, None] * step
+        length = np.diff(cuts) * float(np.hypot(*step))
+        for ix, iy, share in _cells_of(mid, edges):
+            np.add.at(flown, (ix, iy), share * length)
     cell = (x1 - x0) / nx + (y1 - y0) / ny
     return (np.minimum(tags / TAGS_PER_FULL_CELL, 1.0), np.minimum(flown / cell, 1.0))
+
+
+def _cells_of(points: np.ndarray, edges: tuple[np.ndarray, np.ndarray]):
+    """(ix, iy, share) per point; a point on an inner cell edge is shared half and half across it."""
+    sides = []
+    for axis in (0, 1):
+        e, v = edges[axis], points[:, axis]
+        upper = np.clip(np.searchsorted(e, v, side="right") - 1, 0, len(e) - 2)
+        on_edge = np.isclose(v, e[upper]) & (upper > 0)
+        sides.append(((upper, np.where(on_edge, 0.5, 1.0)),
+                      (np.maximum(upper - 1, 0), np.where(on_edge, 0.5, 0.0))))
+    for ix, wx in sides[0]:
+        for iy, wy in sides[1]:
+            yield ix, iy, wx * wy
 
 
 def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
@@ -171,6 +186,35 @@ def build_observation(state: PlannerState, n_tags: int = N_TAGS) -> np.ndarray:
     out[start:start + cells] = tags_map.ravel()
     out[start + cells:start + 2 * cells] = flown_map.ravel()
     return out
+
+
+def mirrored(obs: np.ndarray, actions: np.ndarray, *, flip_x: bool, flip_y: bool,
+             n_tags: int = N_TAGS) -> tuple[np.ndarray, np.ndarray]:
+    """Layout-4 observations (M, size) and actions (M, 2) of the same states mirrored across the track.
+
+    The track, the reader's pattern and the random scenes are symmetric about
+    the track's centre lines, so a state mirrored in x (x → x0 + x1 − x) or y
+    is as real a state, and the expert's setpoint mirrored is its choice there:
+    imitation learns from four states per labelled one. Positions map the
+    bounds onto [−1, 1] and so change sign; sizes, shares and the order of the
+    nearest tags (by distance) stay; the maps turn over.
+    """
+    obs, actions = np.array(obs, dtype=np.float32), np.array(actions, dtype=np.float32)
+    for axis, flip in enumerate((flip_x, flip_y)):
+        if not flip:
+            continue
+        for i in range(n_tags):
+            obs[:, FEATURES_PER_TAG * i + axis] *= -1.0
+        obs[:, FEATURES_PER_TAG * n_tags + 1 + axis] *= -1.0
+        actions[:, axis] *= -1.0
+    cells = MAP_CELLS[0] * MAP_CELLS[1]
+    start = _size_v3(n_tags)
+    for m in range(2):
+        block = obs[:, start + m * cells:start + (m + 1) * cells].reshape(-1, *MAP_CELLS)
+        block = block[:, ::-1, :] if flip_x else block
+        block = block[:, :, ::-1] if flip_y else block
+        obs[:, start + m * cells:start + (m + 1) * cells] = block.reshape(-1, cells)
+    return obs, actions
 
 
 def action_to_setpoint(action: np.ndarray, settings: Settings) -> tuple[float, float]:
