@@ -20,6 +20,13 @@ The candidates are the 5 × 4 setpoint grid and, for each of the
 over the tag, and ``OVERSHOOT_M`` past it on the same line (the scan that
 crosses over a tag gives the aperture on both sides, which its height
 needs). One planning step costs ``DRAWS`` simulated scans per candidate.
+Only the tags a candidate's scan sees within the reader pattern's
+``MODEL_WEIGHT`` (cos^q off boresight, as the simulator's: within about 30°)
+are read and localized in its model; the others, and the localized tags at
+their estimates, still take their share of the reader's attempts. Where the
+candidates' modelled tags times the draws would exceed ``MODEL_BUDGET``
+(a large scene), the step draws fewer scenes, at least one, so that a step
+costs about as much at 50 tags as at 15 (``benchmarks/bench_lookahead.py``).
 """
 
 from __future__ import annotations
@@ -34,10 +41,13 @@ from rlsar.paths import setpoint_grid
 from rlsar.planner import MIN_SCAN_M, PlannerState
 from rlsar.records import Scene, SceneTag
 from rlsar.sar.localizer import TagEstimate
+from rlsar.sim.radio import pattern_exponent
 
 SHRINK_WEIGHT = 0.25  # weight of the open tags' mean e-fold region shrink, against 1 per tag localized
 DRAWS = 3  # imagined scenes (tags drawn in their regions, with their own reader draws) per step
 MAX_SPREAD_M = 0.5  # [m] a region wider than this along an axis is drawn over this width
+MODEL_WEIGHT = 0.6  # a tag no point of the scan sees with more of the pattern than this is not modelled
+MODEL_BUDGET = 240  # tags localized in the models per step (about 55 ms each, realistic): fewer draws past it
 NEAR_TAGS = 4  # open tags nearest the antenna that get their own short scans
 OVERSHOOT_M = 0.4  # [m] how far past a tag the crossing scan goes
 
@@ -50,6 +60,7 @@ class LookaheadPlanner:
 
     def __init__(self, draws: int = DRAWS) -> None:
         self.draws = draws
+        self.last_draws = 0  # imagined scenes the last step used (fewer than ``draws`` past the budget)
         self._session: Any = None
         self._rng = np.random.default_rng(0)
 
@@ -77,8 +88,12 @@ class LookaheadPlanner:
         unique = dict.fromkeys((round(x, 6), round(y, 6)) for x, y in points)
         return [c for c in unique if math.dist(here, c) >= MIN_SCAN_M]
 
-    def imagined_scenes(self, located: list[TagEstimate], settings: Settings) -> list[Scene]:
-        """``draws`` scenes, each tag drawn uniformly in its region (capped, inside the volume)."""
+    def imagined_scenes(self, located: list[TagEstimate], settings: Settings,
+                        silent: tuple[TagEstimate, ...] = ()) -> list[Scene]:
+        """``draws`` scenes, each tag drawn uniformly in its region (capped, inside the volume).
+
+        ``silent`` tags (the localized ones) stand at their estimates, after the drawn ones.
+        """
         region, box = settings.region, settings.convergence.box
         lo = np.array([region.x[0], region.y[0], region.z[0]])
         hi = np.array([region.x[1], region.y[1], region.z[1]])
@@ -90,6 +105,7 @@ class LookaheadPlanner:
                                     MAX_SPREAD_M)
                 point = np.asarray(e.position) + self._rng.uniform(-0.5, 0.5, 3) * spread
                 tags.append(SceneTag(e.epc, *np.clip(point, lo, hi).tolist()))
+            tags.extend(SceneTag(e.epc, *e.position) for e in silent)
             scenes.append(Scene(tuple(tags)))
         return scenes
 
@@ -102,15 +118,28 @@ class LookaheadPlanner:
         located = [e for e in state.estimates if not e.converged and e.position is not None]
         if self._session is None or not located:  # nothing to model: cover the most new ground
             return max(candidates, key=lambda c: math.dist(here, c))
+        done = tuple(e for e in state.estimates if e.converged and e.position is not None)
+        heights = state.settings.track.antenna_z - np.array([e.position[2] for e in located])
+        xy = np.array([e.position[:2] for e in located])
+        q = pattern_exponent(state.settings.sim.beamwidth_deg)
+        seen = [(np.maximum(heights, 1e-3) / np.hypot(heights, _distance_to_segment(xy, here, c)))
+                ** q >= MODEL_WEIGHT for c in candidates]
+        modelled = max(1, int(sum(s.sum() for s in seen)))
+        draws = max(1, min(self.draws, MODEL_BUDGET // modelled))
+        self.last_draws = draws
         models = [SimScanner(scene, state.settings, rng=np.random.default_rng(0), start=here)
-                  for scene in self.imagined_scenes(located, state.settings)]
-        seeds = [int(s) for s in self._rng.integers(2**63, size=len(models))]
+                  for scene in self.imagined_scenes(located, state.settings, done)[:draws]]
+        seeds = [int(s) for s in self._rng.integers(2**63, size=self.draws)][:draws]
+        silent = [e.epc for e in done]
         before = {e.epc: e for e in located}
         best, best_score = candidates[0], -math.inf
-        for c in candidates:
+        for c, sees in zip(candidates, seen, strict=True):
+            unseen = silent + [e.epc for e, s in zip(located, sees, strict=True) if not s]
             score = 0.0
             for model, seed in zip(models, seeds, strict=True):
-                twin = self._session.fork(model.fork(np.random.default_rng(seed)), detached=True)
+                scanner = model.fork(np.random.default_rng(seed))
+                scanner.stop_reporting(unseen)
+                twin = self._session.fork(scanner, detached=True)
                 twin.advance(c)
                 gained = twin.converged - self._session.converged
                 shrink = sum(_log_shrink(before[e.epc], e) for e in twin.estimates
@@ -120,6 +149,15 @@ class LookaheadPlanner:
             if score > best_score:
                 best, best_score = c, score
         return best
+
+
+def _distance_to_segment(points: np.ndarray, a: tuple[float, float], b: tuple[float, float]
+                         ) -> np.ndarray:
+    """Horizontal distance [m] of each point (N, 2) to the segment from ``a`` to ``b``."""
+    a_, b_ = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    ab = b_ - a_
+    t = np.clip((points - a_) @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(points - (a_ + t[:, None] * ab), axis=1)
 
 
 def _log_shrink(old: TagEstimate, new: TagEstimate) -> float:
