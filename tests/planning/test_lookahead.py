@@ -75,3 +75,26 @@ def test_the_belief_puts_tags_inside_their_regions_and_adds_scans_across_open_ta
     # the grid less the two points within 0.5 m of (0, 1), and the four tag scans less one: the
     # scan past the wide tag is clipped onto the grid's corner (3, 0)
     assert len(candidates) == len(set(candidates)) == 18 + 4 - 1
+
+
+@pytest.mark.slow  # two planning steps, each simulating scans to every candidate
+def test_a_large_scene_draws_fewer_model_scenes(monkeypatch):
+    """Past MODEL_BUDGET modelled tags per step the lookahead draws fewer scenes, never none."""
+    from rlsar.planning import lookahead
+    from rlsar.session import Session
+    from rlsar.sim.scanner import SimScanner
+
+    settings = load_settings("calibrated").replace("sim", read_rate_hz=100.0)
+    scene = random_scene(15, rng=np.random.default_rng(301))
+    session = Session(SimScanner(scene, settings, rng=np.random.default_rng(1)), settings,
+                      targets=scene.epcs)
+    session.begin()
+    used = []
+    for budget in (10**6, 1):
+        monkeypatch.setattr(lookahead, "MODEL_BUDGET", budget)
+        planner = lookahead.LookaheadPlanner()
+        planner.attach(session)
+        planner.reset(settings, rng=np.random.default_rng(2))
+        planner.next_setpoint(session.state())
+        used.append(planner.last_draws)
+    assert used == [lookahead.DRAWS, 1]
