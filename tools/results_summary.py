@@ -42,6 +42,12 @@ BOUNDS = (  # (title, the planners' folder, the bound's folder, the bound's comm
      "results-now/calibrated-random", "results-now/calibrated-bound",
      "rlsar evaluate --scene random --config calibrated --planners hindsight --rounds 10 --seed 0 "
      "--out docs/results-now/calibrated-bound", None),
+    ("Realistic radio: the lookahead planner against the bound, on the same 10 scenes",
+     "results-now/realistic-lookahead", "results-now/realistic-bound",
+     "rlsar evaluate --scene random --config realistic --planners hindsight --rounds 10 --seed 0 "
+     "--out docs/results-now/realistic-bound",
+     "rlsar evaluate --scene random --config realistic --planners lookahead --rounds 10 --seed 0 "
+     "--workers 1 --out docs/results-now/realistic-lookahead"),
     ("A larger store: a 6 × 2 m track with 50 tags, realistic radio",
      "results-now/large-realistic", "results-now/large-bound",
      "rlsar evaluate --scene random --tags 50 --track-size 6x2 --config realistic --planners "
