@@ -7,8 +7,9 @@ a 6 x 2 m one) and each number of imagined scenes (1 and the default 3), it
 flies τ_init on a realistic held-out scene, then STEPS planner steps
 (default 3), timing each call to ``next_setpoint`` (CPU time of this
 process, one thread) and the scan it chose at the configured speed. It
-prints the draws it used (fewer past ``MODEL_BUDGET``), the candidates per step, the seconds per step, the seconds per
-candidate and draw, and the ratio of planning to scanning time (the issue's
+prints the draws it used (fewer past ``MODEL_BUDGET``), the candidates per
+step, the seconds per step, the milliseconds per candidate and draw, and
+the worst step's ratio of planning to scanning time (the planner issue's
 budget: at most 1). TAGS picks one scene size.
 """
 
@@ -66,7 +67,7 @@ def main() -> None:
             print(f"| {n_tags} | {length:g} x {width:g} | {draws} ({np.mean(used):.1f} used) | "
                   f"{np.mean(candidates):.1f} | "
                   f"{np.mean(plan_s):.2f} (max {max(plan_s):.2f}) | {per:.0f} | "
-                  f"{np.mean(scan_s):.0f} | {max(p / s for p, s in zip(plan_s, scan_s)):.3f} |")
+                  f"{np.mean(scan_s):.0f} | {max(p / s for p, s in zip(plan_s, scan_s, strict=True)):.3f} |")
 
 
 if __name__ == "__main__":
