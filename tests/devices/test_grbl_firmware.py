@@ -263,8 +263,13 @@ def test_a_board_woken_from_sleep_is_refused_until_unlocked(board):
 FEED_DOWN_10 = b"\x92"  # grbl 1.1's realtime byte: feed override -10 %
 
 
-@pytest.mark.slow  # a 10 mm move at half its feed on a simulator slower than real time
+@pytest.mark.slow  # a 20 mm move at half its feed on a simulator slower than real time
 def test_a_feed_override_turned_to_half_mid_move_completes_and_is_reported(board):
+    """20 mm, so that the five override steps land well before the deceleration to the target.
+
+    (On a 10 mm move, one full-suite run on two busy cores saw grbl-sim report Run 1.8 mm
+    short of the target for 30 s after the steps; alone it passed every time.)
+    """
     notices = []
     track = GrblTrack(board, SMALL, on_notice=notices.append)
     track.connect()
@@ -275,8 +280,8 @@ def test_a_feed_override_turned_to_half_mid_move_completes_and_is_reported(board
         if 2 <= len(rows) <= 6:
             track.port.write(FEED_DOWN_10)
 
-    track.move_to(0.01, 0.0, 400.0, operator_turns_the_feed_down)
-    assert abs(rows[-1][1] - 0.01) < 1e-3
+    track.move_to(0.02, 0.0, 400.0, operator_turns_the_feed_down)
+    assert abs(rows[-1][1] - 0.02) < 1e-3
     assert track.feed_override_pct == 50
     assert any("feed override is now 50 %" in n for n in notices), notices
     track.close()
