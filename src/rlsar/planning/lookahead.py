@@ -127,6 +127,7 @@ class LookaheadPlanner:
         modelled = max(1, int(sum(s.sum() for s in seen)))
         draws = max(1, min(self.draws, MODEL_BUDGET // modelled))
         self.last_draws = draws
+        # every step draws all ``self.draws`` scenes and seeds, so the budget never shifts the stream
         models = [SimScanner(scene, state.settings, rng=np.random.default_rng(0), start=here)
                   for scene in self.imagined_scenes(located, state.settings, done)[:draws]]
         seeds = [int(s) for s in self._rng.integers(2**63, size=self.draws)][:draws]
