@@ -212,10 +212,14 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
               help="imitation rounds: the first flown by the expert, each later one more by the policy")
 @click.option("--imitation-episodes", default=48, show_default=True, type=click.IntRange(min=1),
               help="episodes flown in each imitation round")
+@click.option("--action", default="candidate", show_default=True,
+              type=click.Choice(["candidate", "setpoint"]),
+              help="the policy picks one of the candidate scans (scored by one shared network), "
+                   "or a setpoint from the eq. 3.14 state (the thesis' MLP)")
 def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: str | None,
           max_steps: int, scene_pool: int, config_path: str, seeds: int, held_out_rounds: int,
           ray_address: str | None, init_from: Path | None, critic_warmup: int, expert: str | None,
-          imitation_rounds: int, imitation_episodes: int) -> None:
+          imitation_rounds: int, imitation_episodes: int, action: str) -> None:
     """Train the PPO trajectory planner in the simulator (thesis §3.3), optionally from an expert."""
     import os
 
@@ -229,7 +233,8 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
             raise click.BadParameter("give --imitate or --init-from, not both (imitation makes the "
                                      "policy the fine-tune starts from)", param_hint="--imitate")
         init_from = _imitate(out, expert, settings, scene, imitation_rounds, imitation_episodes,
-                             seed=seed, max_steps=max_steps, workers=envs, ray_address=ray_address)
+                             seed=seed, max_steps=max_steps, workers=envs, ray_address=ray_address,
+                             action=action)
         if timesteps == 0:
             for name in ("policy.zip", "policy.json"):
                 (out / name).write_bytes(init_from.with_name(name).read_bytes())
@@ -242,7 +247,7 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
         _train_seeds(out, list(range(seed, seed + seeds)), settings, held_out_rounds, ray_address,
                      timesteps=timesteps, envs=envs or os.cpu_count() or 1, scene=scene,
                      max_steps=max_steps, scene_pool=scene_pool, init_from=init_from,
-                     critic_warmup=critic_warmup)
+                     critic_warmup=critic_warmup, action=action)
         return
     with click.progressbar(length=timesteps, label="interactions", file=sys.stderr) as bar:
         def progress(done: int, total: int) -> None:
@@ -251,7 +256,7 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
         path = run_training(out, timesteps=timesteps, envs=envs or os.cpu_count() or 1, seed=seed,
                             scene=scene, settings=settings, max_steps=max_steps,
                             scene_pool=scene_pool, init_from=init_from,
-                            critic_warmup=critic_warmup, progress=progress)
+                            critic_warmup=critic_warmup, action=action, progress=progress)
     click.echo(f"wrote {path}, {out}/policy.json and {out}/learning_curve.png", err=True)
 
 

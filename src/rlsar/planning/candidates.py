@@ -162,3 +162,76 @@ def scan_terms(state: PlannerState, candidates: np.ndarray, flown: np.ndarray) -
         lit_m += lit
         lit_tags += lit >= 0.1
     return ScanTerms(length, gain, dop, aperture, lit_m, lit_tags, new.mean(axis=1))
+
+
+# The candidate policy's observation (beyond the thesis): one row per candidate scan, then the
+# episode's global features. Layout 1:
+MAX_CANDIDATES = 288  # rows: a 6 x 2 m track's 225 grid points and 50 tags fit
+CANDIDATE_FEATURES = 12  # entries per row, all in [0, 1]
+CANDIDATE_GLOBALS = 5  # open share, never-located share, steps left, distance, open located share
+CANDIDATE_LAYOUT = 1  # bump when the layout changes; saved with every trained candidate policy
+LOG_SCORE_RANGE = 5.0  # the relative log-score row entry spans e^-5 .. 1 of the best score
+DISTANCE_SCALE_M = 60.0  # [m] the distance entry is 1 here
+
+
+def candidate_observation_size() -> int:
+    """Length of the candidate observation, MAX_CANDIDATES rows of CANDIDATE_FEATURES + globals."""
+    return MAX_CANDIDATES * CANDIDATE_FEATURES + CANDIDATE_GLOBALS
+
+
+def _squash(x: np.ndarray) -> np.ndarray:
+    """X / (1 + x) for x ≥ 0: [0, ∞) onto [0, 1), monotone, so rank survives."""
+    x = np.maximum(x, 0.0)
+    return x / (1.0 + x)
+
+
+def candidate_observation(state: PlannerState, grid: np.ndarray | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
+    """The candidate policy's observation (float32) and the setpoints its rows stand for, (K, 2).
+
+    Row k (k < K, the candidates :func:`candidate_setpoints` gives; past
+    MAX_CANDIDATES only the best by greedy's score are kept) holds:
+    1 (a real row; padding rows are all 0), the length over the track's
+    diagonal, greedy's score over the best candidate's (0 where none scores),
+    the same as a log ratio over LOG_SCORE_RANGE shifted into [0, 1], the DoP
+    drop, x, y and height aperture parts and the lit aperture, each per metre
+    (a short scan counted as MIN_SCAN_M) and squashed by x/(1 + x), the share of
+    the open located tags it lights, the novelty of its ground (the planner
+    steps flown so far, not τ_init) and 1 for a scan to a tag's own point.
+    A zero-length candidate (the antenna is there) is padding. No entry names
+    a position, so the observation of a state mirrored across the track is
+    the same rows.
+    """
+    s = state.settings
+    grid = candidate_grid(s) if grid is None else grid
+    candidates = candidate_setpoints(state, grid)
+    terms = scan_terms(state, candidates, flown_after_tau_init(state))
+    real = terms.length_m >= 1e-6
+    keep = np.flatnonzero(real)
+    score = terms.score
+    if keep.size > MAX_CANDIDATES:
+        keep = np.sort(keep[np.argsort(-score[keep], kind="stable")[:MAX_CANDIDATES]])
+    per_m = np.maximum(terms.length_m[keep], MIN_SCAN_M)
+    best = float(score[keep].max()) if keep.size else 0.0
+    kept_score = np.maximum(score[keep], 0.0)
+    rel = kept_score / best if best > 0 else np.zeros(keep.size)
+    log_rel = (np.clip(np.log((kept_score + 1e-3) / (best + 1e-3)) / LOG_SCORE_RANGE, -1.0, 0.0) + 1.0
+               if best > 0 else np.zeros(keep.size))
+    (x0, x1), (y0, y1) = s.track.x, s.track.y
+    diagonal = math.hypot(x1 - x0, y1 - y0)
+    n_open = len(open_located(state))
+    rows = np.column_stack([
+        np.ones(keep.size), np.minimum(terms.length_m[keep] / diagonal, 1.0), rel, log_rel,
+        _squash(terms.dop[keep] / per_m), *(_squash(terms.aperture[keep, a] / per_m) for a in range(3)),
+        _squash(terms.lit_m[keep] / per_m), terms.lit_tags[keep] / max(n_open, 1),
+        terms.newness[keep], (keep >= grid.shape[0]).astype(float)])
+    out = np.zeros(candidate_observation_size(), dtype=np.float32)
+    out[:rows.size] = rows.ravel()
+    total = max(len(state.estimates), 1)
+    open_tags = sum(1 for e in state.estimates if not e.converged)
+    unseen = sum(1 for e in state.estimates if not e.converged and e.position is None)
+    budget = max(state.max_steps, 1)
+    out[MAX_CANDIDATES * CANDIDATE_FEATURES:] = (
+        open_tags / total, unseen / total, float(np.clip((budget - state.step) / budget, 0.0, 1.0)),
+        min(state.distance_m / DISTANCE_SCALE_M, 1.0), n_open / total)
+    return out, candidates[keep]

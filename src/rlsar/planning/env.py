@@ -4,6 +4,9 @@ Each episode draws a scene from the random scene generator (or uses a fixed
 scene), scans τ_init, and then each step flies the straight scan to the
 action's setpoint through the same :class:`~rlsar.session.Session` that
 runs in production. Observation: eq. 3.14 (:mod:`rlsar.planning.observation`).
+With ``action="candidate"`` (beyond the thesis) the observation is instead
+one row per candidate scan (:func:`~rlsar.planning.candidates.candidate_observation`)
+and the action the index of the row to fly.
 
 Reward per step (eq. 3.15–3.16 with α = 1/180, β = 1): −α times the length
 of the step's scan (so an episode's return carries −α × total distance) plus
@@ -50,6 +53,12 @@ import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, ConvergenceConfig, Settings, load_settings
 from rlsar.planner import MIN_SCAN_M
+from rlsar.planning.candidates import (
+    MAX_CANDIDATES,
+    candidate_grid,
+    candidate_observation,
+    candidate_observation_size,
+)
 from rlsar.planning.observation import (
     BOUND_FEATURES_PER_TAG,
     N_TAGS,
@@ -57,6 +66,7 @@ from rlsar.planning.observation import (
     bound_excess,
     build_observation,
     observation_size,
+    setpoint_to_action,
 )
 from rlsar.planning.worlds import TrainingWorlds
 from rlsar.records import Scene
@@ -70,6 +80,7 @@ BETA = 1.0
 SUCCESS_REWARD = 1.0
 LIMIT_PENALTY = -1.0
 POOL_BYTES = 2 * 2**30  # [B] arrays of the kept τ_init sessions, per environment
+ACTIONS = ("setpoint", "candidate")  # a point on the track (eq. 3.14's policy), or a candidate's row
 
 
 def scan_penalty(length_m: float) -> float:
@@ -100,6 +111,8 @@ class ScanEnv(gym.Env):
         scene_pool: keep this many drawn scenes with their τ_init scanned (0: none).
         worlds: draw every scene's world from these ranges (``n_tags``,
             ``hidden_share`` and ``settings`` then give only the track).
+        action: ``"setpoint"`` (a point of [−1, 1]² mapped onto the track) or
+            ``"candidate"`` (the index of a candidate scan's row).
     """
 
     metadata = {"render_modes": []}
@@ -107,8 +120,11 @@ class ScanEnv(gym.Env):
     def __init__(self, scene: Scene | None = None, *, n_tags: int = 15,
                  hidden_share: float = 4 / 15, settings: Settings | None = None,
                  max_steps: int = DEFAULT_MAX_STEPS, scene_pool: int = 0,
-                 worlds: TrainingWorlds | None = None) -> None:
+                 worlds: TrainingWorlds | None = None, action: str = "setpoint") -> None:
         super().__init__()
+        if action not in ACTIONS:
+            raise ValueError(f"action must be one of {', '.join(ACTIONS)}, got {action!r}")
+        self.action = action
         self.fixed_scene = scene
         self.n_tags = n_tags
         self.hidden_share = hidden_share
@@ -121,16 +137,51 @@ class ScanEnv(gym.Env):
         self._pool: dict[int, Session] = {}
         self._pool_bytes = 0
         self._pool_seed: int | None = None
-        self.observation_space = gym.spaces.Box(-1.0, 1.0, (observation_size(N_TAGS),),
-                                                dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        if action == "candidate":
+            self.observation_space = gym.spaces.Box(0.0, 1.0, (candidate_observation_size(),),
+                                                    dtype=np.float32)
+            self.action_space = gym.spaces.Discrete(MAX_CANDIDATES)
+        else:
+            self.observation_space = gym.spaces.Box(-1.0, 1.0, (observation_size(N_TAGS),),
+                                                    dtype=np.float32)
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        self._setpoints = np.zeros((0, 2))  # the candidate rows of the last observation
         self.session: Session | None = None
         self._open_at_start = 1  # targets not yet localized after τ_init
         self._potential = 0.0  # Φ of the shaped reward after the last step
 
     def _obs(self) -> np.ndarray:
         assert self.session is not None
+        if self.action == "candidate":
+            obs, self._setpoints = candidate_observation(
+                self.session.state(), candidate_grid(self.session.settings))
+            return obs
         return build_observation(self.session.state())
+
+    def setpoint_of(self, action: Any) -> tuple[float, float]:
+        """The setpoint an action flies to, from the last observation.
+
+        Raises:
+            ValueError: a candidate index that is no row of it (padding).
+        """
+        assert self.session is not None, "call reset() first"
+        if self.action == "setpoint":
+            return action_to_setpoint(action, self.session.settings)
+        index = int(np.asarray(action).reshape(-1)[0])
+        if not 0 <= index < len(self._setpoints):
+            raise ValueError(f"candidate {index} is not one of the {len(self._setpoints)} "
+                             f"candidate scans of this state")
+        x, y = self._setpoints[index]
+        return (float(x), float(y))
+
+    def action_for(self, setpoint: tuple[float, float]) -> Any:
+        """The action that flies to ``setpoint``, or for candidates to the nearest row's."""
+        assert self.session is not None, "call reset() first"
+        if self.action == "setpoint":
+            return setpoint_to_action(setpoint, self.session.settings)
+        if not len(self._setpoints):
+            raise ValueError("no candidate scan in this state (the antenna is on every one)")
+        return int(np.argmin(np.linalg.norm(self._setpoints - np.asarray(setpoint), axis=1)))
 
     def reset(self, *, seed: int | None = None,
               options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -211,7 +262,7 @@ class ScanEnv(gym.Env):
         s = self.session
         assert s is not None, "call reset() first"
         before = s.converged
-        event = s.advance(action_to_setpoint(action, s.settings))
+        event = s.advance(self.setpoint_of(action))
         self._stop_reporting_localized()
         reward = -ALPHA * event.step_distance_m + BETA * scan_penalty(event.step_distance_m)
         terminated = s.all_converged

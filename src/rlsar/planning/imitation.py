@@ -37,7 +37,8 @@ import numpy as np
 from rlsar.config import DEFAULT_MAX_STEPS, Settings, settings_to_dict
 from rlsar.errors import ConfigError, optional_import
 from rlsar.planner import SessionAwarePlanner
-from rlsar.planning.observation import N_TAGS, OBSERVATION_VERSION, mirrored, setpoint_to_action
+from rlsar.planning.observation import mirrored
+from rlsar.planning.ppo import policy_meta
 from rlsar.records import Scene
 from rlsar.workers import parallel_map
 
@@ -77,9 +78,9 @@ def _episode(job: tuple[Any, ...]) -> dict[str, Any]:
     from rlsar.planning.registry import make_planner
     from rlsar.planning.worlds import TrainingWorlds
 
-    settings, scene, expert_name, learner_files, expert_share, seed, max_steps = job
+    settings, scene, expert_name, learner_files, expert_share, seed, max_steps, action = job
     env = ScanEnv(scene, settings=settings, max_steps=max_steps,
-                  worlds=TrainingWorlds(settings) if scene is None else None)
+                  worlds=TrainingWorlds(settings) if scene is None else None, action=action)
     obs, _ = env.reset(seed=seed)
     session = env.session
     assert session is not None
@@ -107,8 +108,8 @@ def _episode(job: tuple[Any, ...]) -> dict[str, Any]:
         flown = label if learner is None or coin.random() < expert_share else \
             learner.next_setpoint(state)
         observations.append(obs)
-        actions.append(setpoint_to_action(label, session.settings))
-        obs, reward, terminated, truncated, _ = env.step(setpoint_to_action(flown, session.settings))
+        actions.append(env.action_for(label))
+        obs, reward, terminated, truncated, _ = env.step(env.action_for(flown))
         if hasattr(expert, "flew"):
             expert.flew(state.antenna, flown)
         rewards.append(reward)
@@ -125,15 +126,17 @@ def _episode(job: tuple[Any, ...]) -> dict[str, Any]:
             "distance_m": session.distance_m}
 
 
-def _new_model(settings: Settings, scene: Scene | None, max_steps: int, seed: int) -> Any:
+def _new_model(settings: Settings, scene: Scene | None, max_steps: int, seed: int,
+               action: str) -> Any:
     """A fresh PPO actor-critic of the shape ``rlsar train`` makes (minibatch of thesis §4.2)."""
     sb3 = optional_import("stable_baselines3", "PPO")
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from rlsar.planning.ppo import MINIBATCH, _make_env
+    from rlsar.planning.ppo import MINIBATCH, _make_env, policy_class
 
-    env = DummyVecEnv([_make_env(scene, settings, max_steps, seed)])
-    return sb3.PPO("MlpPolicy", env, batch_size=MINIBATCH, seed=seed, verbose=0, device="cpu")
+    env = DummyVecEnv([_make_env(scene, settings, max_steps, seed, 0, action)])
+    return sb3.PPO(policy_class(action), env, batch_size=MINIBATCH, seed=seed, verbose=0,
+                   device="cpu")
 
 
 def with_mirrors(obs: np.ndarray, actions: np.ndarray, returns: np.ndarray
@@ -176,13 +179,16 @@ def fit(model: Any, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray, *
 def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, rounds: int = 4,
             episodes: int = 48, seed: int = 0, scene: Scene | None = None,
             max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
-            ray_address: str | None = None,
+            ray_address: str | None = None, action: str = "setpoint",
             progress: Callable[[int, int], None] | None = None) -> Path:
     """Behaviour cloning, then ``rounds − 1`` DAgger rounds; writes ``policy.zip``, ``policy.json``.
 
     Every round flies ``episodes`` episodes (the first with the expert alone),
     adds their labelled states to the data (kept in ``imitation.npz``), and
-    refits the policy on all of it.
+    refits the policy on all of it. ``action``: a setpoint policy learns the
+    expert's setpoint (with the mirror images); a candidate policy learns which
+    candidate row is nearest the expert's setpoint (its rows name no position,
+    so a mirror image is the same data).
     """
     if expert not in EXPERTS:
         raise ConfigError(f"--imitate {expert!r}: the expert must be one of {', '.join(EXPERTS)} "
@@ -193,7 +199,7 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
-    model = _new_model(settings, scene, max_steps, seed)
+    model = _new_model(settings, scene, max_steps, seed, action)
     data: dict[str, list[np.ndarray]] = {"obs": [], "actions": [], "returns": []}
     history: list[ImitationRound] = []
     learner: dict[str, bytes] | None = None
@@ -203,7 +209,8 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
         started = time.monotonic()
         share = beta(k)
         first = EPISODE_SEED + 1000 * seed + k * episodes
-        jobs = [(settings, scene, expert, learner, share, first + i, max_steps) for i in range(episodes)]
+        jobs = [(settings, scene, expert, learner, share, first + i, max_steps, action)
+                for i in range(episodes)]
 
         def step(i: int, n: int, done: int = done) -> None:
             if progress:
@@ -214,8 +221,8 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
         done += episodes
         for key in data:
             data[key].extend(r[key] for r in results)
-        loss = fit(model, *with_mirrors(*(np.concatenate(data[key])
-                                          for key in ("obs", "actions", "returns"))),
+        arrays = tuple(np.concatenate(data[key]) for key in ("obs", "actions", "returns"))
+        loss = fit(model, *(with_mirrors(*arrays) if action == "setpoint" else arrays),
                    seed=seed + k)
         history.append(ImitationRound(
             k, share, episodes, int(sum(len(r["returns"]) for r in results)),
@@ -223,7 +230,7 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
             float(np.mean([r["distance_m"] for r in results])), time.monotonic() - started))
         model.save(out / "policy.zip")
         np.savez_compressed(out / DATA_FILE, **{k: np.concatenate(v) for k, v in data.items()})
-        meta = {"observation_version": OBSERVATION_VERSION, "n_tags": N_TAGS,
+        meta = {**policy_meta(action),
                 "imitation": {"expert": expert, "rounds": rounds, "episodes": episodes,
                               "seed": seed, "loss": loss,
                               "history": [r.__dict__ for r in history]},

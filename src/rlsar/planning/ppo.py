@@ -24,6 +24,11 @@ from rlsar.config import DEFAULT_MAX_STEPS, Settings, load_settings, settings_to
 from rlsar.config.training import DEFAULT_SCENE_POOL
 from rlsar.errors import ConfigError, optional_import
 from rlsar.planner import PlannerState
+from rlsar.planning.candidates import (
+    CANDIDATE_LAYOUT,
+    candidate_observation,
+    candidate_observation_size,
+)
 from rlsar.planning.observation import (
     N_TAGS,
     OBSERVATION_SIZES,
@@ -44,7 +49,7 @@ def _sb3() -> Any:
 
 
 def _make_env(scene: Scene | None, settings: Settings, max_steps: int, seed: int,
-              scene_pool: int = 0) -> Callable:
+              scene_pool: int = 0, action: str = "setpoint") -> Callable:
     def make() -> Any:
         from stable_baselines3.common.monitor import Monitor
 
@@ -53,11 +58,27 @@ def _make_env(scene: Scene | None, settings: Settings, max_steps: int, seed: int
 
         worlds = TrainingWorlds(settings) if scene is None else None
         env = Monitor(ScanEnv(scene, settings=settings, max_steps=max_steps,
-                              scene_pool=scene_pool, worlds=worlds))
+                              scene_pool=scene_pool, worlds=worlds, action=action))
         env.reset(seed=seed)
         return env
 
     return make
+
+
+def policy_class(action: str) -> Any:
+    """The actor-critic for an action kind: SB3's MLP for setpoints, the shared scorer for candidates."""
+    if action == "candidate":
+        from rlsar.planning.scorer import CandidatePolicy
+
+        return CandidatePolicy
+    return "MlpPolicy"
+
+
+def policy_meta(action: str) -> dict[str, Any]:
+    """What ``policy.json`` says of a policy's inputs and outputs, for :class:`PPOPlanner`."""
+    if action == "candidate":
+        return {"action": "candidate", "candidate_layout": CANDIDATE_LAYOUT}
+    return {"action": "setpoint", "observation_version": OBSERVATION_VERSION, "n_tags": N_TAGS}
 
 
 def train(
@@ -74,6 +95,7 @@ def train(
     scene_pool: int = DEFAULT_SCENE_POOL,
     init_from: str | Path | None = None,
     critic_warmup: int = 0,
+    action: str = "setpoint",
     progress: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Train a policy and write ``policy.zip``, ``policy.json``, ``learning_curve.png`` to ``out``.
@@ -99,7 +121,8 @@ def train(
     settings = settings or load_settings("calibrated")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    makers = [_make_env(scene, settings, max_steps, seed + i, scene_pool) for i in range(envs)]
+    makers = [_make_env(scene, settings, max_steps, seed + i, scene_pool, action)
+              for i in range(envs)]
     if envs > 1:  # spawn: the parent's numba thread pool does not survive a fork
         with single_threaded_children():
             vec = SubprocVecEnv(makers, start_method="spawn")
@@ -107,14 +130,13 @@ def train(
         vec = DummyVecEnv(makers)
     vec.seed(seed)
     recorder = ProgressCallback(timesteps, progress)
-    meta = {"observation_version": OBSERVATION_VERSION, "n_tags": N_TAGS,
-            "timesteps": timesteps, "envs": envs, "seed": seed, "max_steps": max_steps,
+    meta = {**policy_meta(action), "timesteps": timesteps, "envs": envs, "seed": seed, "max_steps": max_steps,
             "scene_pool": scene_pool, "n_steps": n_steps,
             "init_from": None if init_from is None else Path(init_from).name,
             "critic_warmup": critic_warmup,
             "scene": None if scene is None else scene.extra.get("name", "fixed"),
             "settings": settings_to_dict(settings)}
-    eval_env = DummyVecEnv([_make_env(scene, settings, max_steps, seed + 10_000)])
+    eval_env = DummyVecEnv([_make_env(scene, settings, max_steps, seed + 10_000, 0, action)])
     callbacks = CallbackList([
         recorder,
         EvalCallback(eval_env, n_eval_episodes=3, eval_freq=max(1, eval_every // envs),
@@ -125,7 +147,7 @@ def train(
     import torch
 
     torch.set_num_threads(1)  # the workers own the cores; the MLP updates are small
-    model = sb3.PPO("MlpPolicy", vec, n_steps=max(MINIBATCH, n_steps // envs),
+    model = sb3.PPO(policy_class(action), vec, n_steps=max(MINIBATCH, n_steps // envs),
                     batch_size=MINIBATCH, seed=seed, verbose=0, device="cpu")
     from stable_baselines3.common.logger import Logger
 
@@ -204,7 +226,9 @@ class PPOPlanner:
 
     Layouts only ever append entries, so a policy trained on an older
     version (1: the thesis' 5N + 3 entries) is given the first entries of
-    the current state; a newer or unknown version is refused.
+    the current state; a newer or unknown version is refused. A candidate
+    policy (``"action": "candidate"`` in ``policy.json``) is given the
+    candidate rows and flies the row it scores highest.
 
     Args:
         path: ``policy.zip`` with its ``policy.json`` (the observation version).
@@ -219,23 +243,43 @@ class PPOPlanner:
                 f"{path}: no trained policy (none ships yet; train one with rlsar train)")
         meta_path = path.with_suffix(".json")
         meta = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+        self.action = meta.get("action", "setpoint")
+        self.model = None
+        if self.action == "candidate":
+            layout = meta.get("candidate_layout")
+            if layout != CANDIDATE_LAYOUT:
+                raise ConfigError(f"{path}: candidate layout {layout} is not the one this rlsar "
+                                  f"reads ({CANDIDATE_LAYOUT}); retrain the policy or update rlsar")
+            self._load(path, candidate_observation_size(), f"candidate layout {layout}")
+            return
+        if self.action != "setpoint":
+            raise ConfigError(f"{path}: action {self.action!r} is not one this rlsar flies "
+                              f"(setpoint, candidate)")
         version = meta.get("observation_version")
         if version not in OBSERVATION_SIZES:
             raise ConfigError(
                 f"{path}: observation version {version} is not one this rlsar reads "
                 f"({', '.join(map(str, OBSERVATION_SIZES))}); retrain the policy or update rlsar")
         self.n_tags = int(meta.get("n_tags", N_TAGS))
-        self.model = _load_model(str(path.resolve()), path.stat().st_mtime_ns)
         self.size = OBSERVATION_SIZES[version](self.n_tags)
-        if self.model.observation_space.shape != (self.size,):
+        self._load(path, self.size, f"version {version}")
+
+    def _load(self, path: Path, size: int, layout: str) -> None:
+        self.model = _load_model(str(path.resolve()), path.stat().st_mtime_ns)
+        if self.model.observation_space.shape != (size,):
             raise ConfigError(f"{path}: the policy takes {self.model.observation_space.shape} "
-                              f"observations, version {version} has {self.size} entries")
+                              f"observations, {layout} has {size} entries")
 
     def reset(self, settings: Settings, *, rng: np.random.Generator) -> None:
         """Nothing to prepare: the policy is deterministic."""
 
     def next_setpoint(self, state: PlannerState) -> tuple[float, float]:
-        """The policy's action for the eq. 3.14 state, mapped onto the track."""
+        """The policy's action for the eq. 3.14 state, mapped onto the track (or its best candidate)."""
+        if self.action == "candidate":
+            obs, setpoints = candidate_observation(state)
+            index, _ = self.model.predict(obs, deterministic=True)
+            x, y = setpoints[int(index)]
+            return (float(x), float(y))
         obs = build_observation(state, self.n_tags)[:self.size]
         action, _ = self.model.predict(obs, deterministic=True)
         return action_to_setpoint(action, state.settings)
