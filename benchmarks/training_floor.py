@@ -16,10 +16,12 @@ faster kernel. For comparison the kernel's rate on synthetic groups of 7 rows
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 
@@ -55,7 +57,9 @@ def main() -> None:
     config = sys.argv[2] if len(sys.argv) > 2 else "configs/across_worlds_shaped.toml"
     policy = sys.argv[3] if len(sys.argv) > 3 else str(SHIPPED_POLICY)
     settings = load_settings(config)
-    env = ScanEnv(max_steps=20, scene_pool=8, settings=settings, worlds=TrainingWorlds(settings))
+    meta = json.loads(Path(policy).with_suffix(".json").read_text())
+    env = ScanEnv(max_steps=20, scene_pool=8, settings=settings, worlds=TrainingWorlds(settings),
+                  action=meta.get("action", "setpoint"))
     model = _load_model(policy, 0)
     terms: dict[str, float] = defaultdict(float)
     kernel_s: dict[str, float] = defaultdict(float)

@@ -62,11 +62,13 @@ def test_training_twice_with_one_seed_gives_the_same_policy(tmp_path):
 
 
 def test_the_shipped_policy_flies_the_store_scene_within_the_track():
+    from rlsar.planning.candidates import CANDIDATE_LAYOUT
     from rlsar.planning.ppo import SHIPPED_POLICY
     from rlsar.sim.scene import load_scene
 
     meta = json.loads(SHIPPED_POLICY.with_suffix(".json").read_text())
-    assert meta["observation_version"] in OBSERVATION_SIZES  # a layout this rlsar reads
+    assert (meta.get("candidate_layout") == CANDIDATE_LAYOUT if meta.get("action") == "candidate"
+            else meta["observation_version"] in OBSERVATION_SIZES)  # a layout this rlsar reads
     ep = run_episode(load_scene("store"), Settings(), "ppo", seed=0, max_steps=2)
     assert ep.result.steps == 2
     for event in ep.result.events[1:]:
