@@ -127,10 +127,10 @@ def test_geometry_that_cannot_localize_is_refused(table, needle):
     assert str(err.value).startswith(needle)
 
 
-def test_the_realistic_preset_gives_up_after_four_idle_scans_and_the_others_never():
+def test_both_presets_give_up_after_four_idle_scans_and_the_thesis_never():
     assert load_settings("realistic").convergence.patience == 4  # docs/benchmarks.md, "Stopping"
-    assert load_settings("calibrated").convergence.patience == 0
-    assert load_settings("thesis").convergence.patience == 0
+    assert load_settings("calibrated").convergence.patience == 4
+    assert load_settings("thesis").convergence.patience == 0  # the thesis flies to the step limit
 
 
 def test_a_file_that_names_no_base_builds_on_the_default_every_command_uses(tmp_path):
