@@ -123,3 +123,24 @@ def test_critic_warmup_refits_the_value_function_and_leaves_the_warm_started_act
     assert warm and all(k.startswith(("mlp_extractor.value_net", "value_net")) for k in warm)
     cold = changed("cold", 128)  # the updates after it move the actor too
     assert {"log_std", "action_net.weight"} <= cold
+
+
+@pytest.mark.slow  # over 5 s: a PPO fine-tune of a candidate policy
+def test_a_candidate_policy_fine_tunes_with_its_actor_frozen_through_the_critic_warmup(tmp_path):
+    from stable_baselines3 import PPO
+
+    from rlsar.planning.ppo import train
+
+    def run(name, warmup, init_from=None):
+        return train(tmp_path / name, timesteps=128, envs=1, seed=4, scene=TINY, settings=FAST,
+                     max_steps=4, n_steps=64, eval_every=10_000, action="candidate",
+                     init_from=init_from, critic_warmup=warmup)
+
+    start = run("start", 0)
+    meta = json.loads((tmp_path / "start" / "policy.json").read_text())
+    assert meta["action"] == "candidate" and "observation_version" not in meta
+    before = PPO.load(start, device="cpu").policy.state_dict()
+    after = PPO.load(run("warm", 128, start), device="cpu").policy.state_dict()
+    moved = {k for k in before if not np.array_equal(before[k].numpy(), after[k].numpy())}
+    assert moved and all(k.startswith(("mlp_extractor.critic", "value_net")) for k in moved)
+    assert any(k.startswith("mlp_extractor.actor") for k in before)

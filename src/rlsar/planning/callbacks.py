@@ -79,9 +79,12 @@ class CriticWarmup(BaseCallback):
         self.frozen = False
 
     def _actor_parameters(self) -> list[Any]:
+        """The MLP's actor layers, action head and log σ; the candidate scorer's actor."""
         policy = self.model.policy
-        return [*policy.mlp_extractor.policy_net.parameters(), *policy.action_net.parameters(),
-                policy.log_std]
+        extractor = policy.mlp_extractor
+        actor = extractor.policy_net if hasattr(extractor, "policy_net") else extractor.actor
+        log_std = [policy.log_std] if hasattr(policy, "log_std") else []
+        return [*actor.parameters(), *policy.action_net.parameters(), *log_std]
 
     def _set_frozen(self, frozen: bool) -> None:
         for p in self._actor_parameters():
