@@ -77,7 +77,7 @@ def test_imitation_makes_a_policy_that_acts_as_the_expert_on_the_states_it_saw(t
     blind_error = np.abs(untrained - data["actions"]).mean()
     assert taught_error < 0.05 < 0.3 < blind_error, (taught_error, blind_error)
     # each label is greedy's choice at that state: an episode flown by greedy labels its own path
-    episode = _episode((FAST, FIVE, "greedy", None, 1.0, 999, 6))
+    episode = _episode((FAST, FIVE, "greedy", None, 1.0, 999, 6, "setpoint"))
     assert len(episode["obs"]) == len(episode["actions"]) == len(episode["returns"]) >= 1
     session = Session(SimScanner(FIVE, FAST, rng=np.random.default_rng(1)), FAST, max_steps=3)
     session.run(make_planner(f"ppo:{path}"), rng=np.random.default_rng(0))

@@ -127,7 +127,7 @@ def _episode(job: tuple[Any, ...]) -> dict[str, Any]:
 
 
 def _new_model(settings: Settings, scene: Scene | None, max_steps: int, seed: int,
-               action: str) -> Any:
+               action: str = "setpoint") -> Any:
     """A fresh PPO actor-critic of the shape ``rlsar train`` makes (minibatch of thesis §4.2)."""
     sb3 = optional_import("stable_baselines3", "PPO")
     from stable_baselines3.common.vec_env import DummyVecEnv
