@@ -99,6 +99,16 @@ def test_a_policy_of_an_older_layout_still_flies_and_an_unknown_one_is_refused(t
     shutil.copyfile(tmp_path / "v1.zip", tmp_path / "v2.zip")
     with pytest.raises(ConfigError, match=r"takes \(28,\) observations, version 2 has 31"):
         make_planner(f"ppo:{tmp_path / 'v2.zip'}")
+    for name, meta, needle in (
+            ("act", {"action": "joystick"}, "action 'joystick' is not one this rlsar flies"),
+            ("c9", {"action": "candidate", "candidate_layout": 9},
+             "candidate layout 9 is not the one this rlsar reads"),
+            ("c1", {"action": "candidate", "candidate_layout": 1},
+             r"takes \(28,\) observations, candidate layout 1 has 3461 entries")):
+        shutil.copyfile(tmp_path / "v1.zip", tmp_path / f"{name}.zip")
+        (tmp_path / f"{name}.json").write_text(json.dumps(meta))
+        with pytest.raises(ConfigError, match=needle):
+            make_planner(f"ppo:{tmp_path / name}.zip")
 
 
 @pytest.mark.slow  # over 5 s: three short trainings
