@@ -56,17 +56,20 @@ class CandidateScorer(nn.Module):
         return self.forward_actor(obs), self.forward_critic(obs)
 
     def forward_actor(self, obs: torch.Tensor) -> torch.Tensor:
-        """One logit per candidate row, (B, MAX_CANDIDATES); padding rows get MASKED_LOGIT."""
+        """One logit per candidate row, (B, MAX_CANDIDATES); padding rows get MASKED_LOGIT.
+
+        The network runs on the real rows only (on a 3 × 2 m track fewer than half).
+        """
         joined, real, _ = self._rows(obs)
-        logits = self.actor(joined).squeeze(-1)
-        return torch.where(real, logits, torch.full_like(logits, MASKED_LOGIT))
+        logits = torch.full(real.shape, MASKED_LOGIT, dtype=obs.dtype, device=obs.device)
+        return logits.index_put((real,), self.actor(joined[real]).squeeze(-1))
 
     def forward_critic(self, obs: torch.Tensor) -> torch.Tensor:
         """The rows' embeddings pooled (masked mean, masked max) beside the globals."""
         joined, real, glob = self._rows(obs)
-        h = self.critic(joined)
+        h = joined.new_zeros(*real.shape, HIDDEN).index_put((real,), self.critic(joined[real]))
         weight = real.to(h.dtype)[:, :, None]
-        mean = (h * weight).sum(dim=1) / weight.sum(dim=1).clamp(min=1.0)
+        mean = h.sum(dim=1) / weight.sum(dim=1).clamp(min=1.0)
         peak = torch.where(real[:, :, None], h, torch.full_like(h, -1.0)).max(dim=1).values
         return torch.cat([mean, peak, glob], dim=1)
 
