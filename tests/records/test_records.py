@@ -167,3 +167,24 @@ def test_extra_scene_keys_that_are_no_typo_are_kept():
     scene = scene_from_dict({"tags": [{"epc": "A", "x": 1, "y": 1, "z": 0.5}], "reflectors": [1],
                              "materials": {"floor": "tile"}}, "s.json")
     assert scene.extra == {"reflectors": [1], "materials": {"floor": "tile"}}
+
+
+def test_json_written_to_a_pipe_goes_through_it_and_the_pipe_stays_a_pipe(tmp_path):
+    """``--json /dev/null`` as root must not swap the device for a regular file; a FIFO shows
+    the same without touching /dev: the text arrives through it and the FIFO is still there."""
+    import os
+    import stat
+    import threading
+
+    from rlsar.records import write_json
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_text()), daemon=True)
+    reader.start()
+    write_json({"steps": 3}, fifo)
+    reader.join(timeout=10)
+    assert got and '"steps": 3' in got[0]
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert [p.name for p in tmp_path.iterdir()] == ["pipe"]  # no temporary file left beside it

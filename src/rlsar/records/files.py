@@ -32,6 +32,9 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     ``path`` is left as it was.
     """
     path = Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():
+        yield from _through_special(path)
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     os.close(fd)
@@ -43,6 +46,23 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+def _through_special(path: Path) -> Iterator[Path]:
+    """A device or a pipe (``/dev/null``, a FIFO) is written into, never replaced.
+
+    ``os.replace`` onto ``/dev/null`` as root would swap the device for a
+    regular file, breaking every program on the machine that writes to it.
+    """
+    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.")
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        with open(path, "wb") as out:
+            out.write(tmp.read_bytes())
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def write_json(data: Any, path: str | Path, *, indent: int | None = 2) -> None:
