@@ -95,7 +95,7 @@ def test_killing_the_edge_mid_scan_ends_run_with_one_line_and_reads_on_disk(setu
 class _Still:
     position = (0.5, 0.5)
 
-    def scan(self, moves):  # pragma: no cover - never reached by a refused client
+    def scan(self, moves, stop_if=None):  # pragma: no cover - never reached by a refused client
         raise AssertionError
 
 
@@ -227,10 +227,10 @@ def test_the_edge_flies_within_the_configured_track_not_the_scene(tmp_path):
         sock.setsockopt(zmq.RCVTIMEO, 5000)
         sock.setsockopt(zmq.LINGER, 0)
         sock.connect(f"tcp://127.0.0.1:{port}")
-        sock.send(json.dumps({"v": 1, "type": "hello"}).encode())
+        sock.send(json.dumps({"v": 2, "type": "hello"}).encode())
         assert json.loads(sock.recv())["track"] == {"x": [0.0, 1.0], "y": [0.0, 1.0],
                                                     "min_speed_mm_min": 10.0}
-        sock.send(json.dumps({"v": 1, "type": "scan", "trajectory": [{"x": 2.5, "y": 1.5}]}).encode())
+        sock.send(json.dumps({"v": 2, "type": "scan", "trajectory": [{"x": 2.5, "y": 1.5}]}).encode())
         reply = json.loads(sock.recv())
         assert reply["type"] == "error" and "outside the track's x [0.0, 1.0]" in reply["message"]
         sock.close()

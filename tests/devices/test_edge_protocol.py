@@ -36,7 +36,7 @@ class _Scanner:
         self.flown: list[list[Move]] = []
         self.fail: Exception | None = None
 
-    def scan(self, trajectory):
+    def scan(self, trajectory, stop_if=None):
         self.flown.append(list(trajectory))
         if self.fail is not None:
             raise self.fail
@@ -73,21 +73,21 @@ def _ask(sock, *frames):
 
 def _hello_still_answered(port):
     sock = _dealer(port)
-    assert _ask(sock, json.dumps({"v": 1, "type": "hello"}))["type"] == "hello"
+    assert _ask(sock, json.dumps({"v": 2, "type": "hello"}))["type"] == "hello"
     sock.close()
 
 
 @pytest.mark.parametrize("frames", [
-    ["[1]"], ['"hello"'], ["not json"], ['{"v": 1}'], ['{"v": 2, "type": "hello"}'],
-    ['{"v": 1, "type": "scan", "trajectory": 5}'],
-    ['{"v": 1, "type": "scan", "trajectory": [{"x": "0.1", "y": 1}]}'],
-    ['{"v": 1, "type": "scan", "trajectory": [{"x": 1, "y": 1, "speed_mm_min": 0}]}'],
-    ['{"v": 1, "type": "scan", "trajectory": [{"x": 1, "y": 1, "speed_mm_min": -1000}]}'],
-    ['{"v": 1, "type": "scan", "trajectory": [{"x": NaN, "y": 1}]}'],
-    ['{"v": 1, "type": "scan", "trajectory": [{"x": 9, "y": 1}]}'],
-    ['{"v": 1, "type": "scan", "trajectory": [{"x": true, "y": 1}]}'],
-    ['{"v": 1, "type": "dance"}'],
-    ['{"v": 1, "type": "hello"}', "a second frame"],
+    ["[1]"], ['"hello"'], ["not json"], ['{"v": 1}'], ['{"v": 3, "type": "hello"}'],
+    ['{"v": 2, "type": "scan", "trajectory": 5}'],
+    ['{"v": 2, "type": "scan", "trajectory": [{"x": "0.1", "y": 1}]}'],
+    ['{"v": 2, "type": "scan", "trajectory": [{"x": 1, "y": 1, "speed_mm_min": 0}]}'],
+    ['{"v": 2, "type": "scan", "trajectory": [{"x": 1, "y": 1, "speed_mm_min": -1000}]}'],
+    ['{"v": 2, "type": "scan", "trajectory": [{"x": NaN, "y": 1}]}'],
+    ['{"v": 2, "type": "scan", "trajectory": [{"x": 9, "y": 1}]}'],
+    ['{"v": 2, "type": "scan", "trajectory": [{"x": true, "y": 1}]}'],
+    ['{"v": 2, "type": "dance"}'],
+    ['{"v": 2, "type": "hello"}', "a second frame"],
 ])
 def test_every_bad_message_gets_an_error_and_nothing_moves(edge, frames):
     scanner, port, thread = edge
@@ -104,7 +104,7 @@ def test_a_move_with_an_extra_key_is_flown_and_a_req_socket_is_answered(edge):
     sock = _dealer(port)
     move = {"x": 1.0, "y": 1.0, "speed_mm_min": 1000, "read": True, "note": "from a later client"}
     replies = []
-    sock.send_multipart([json.dumps({"v": 1, "type": "scan", "trajectory": [move]}).encode()])
+    sock.send_multipart([json.dumps({"v": 2, "type": "scan", "trajectory": [move]}).encode()])
     while not replies or replies[-1]["type"] not in ("done", "error"):
         replies.append(json.loads(sock.recv()))
     assert replies[-1]["type"] == "done" and scanner.flown == [[Move(1.0, 1.0, 1000.0, True)]]
@@ -112,7 +112,7 @@ def test_a_move_with_an_extra_key_is_flown_and_a_req_socket_is_answered(edge):
     req.setsockopt(zmq.RCVTIMEO, 3000)
     req.setsockopt(zmq.LINGER, 0)
     req.connect(f"tcp://127.0.0.1:{port}")
-    req.send(json.dumps({"v": 1, "type": "hello"}).encode())
+    req.send(json.dumps({"v": 2, "type": "hello"}).encode())
     assert json.loads(req.recv())["type"] == "hello"
     req.close()
     sock.close()
@@ -153,9 +153,9 @@ def test_a_message_beyond_the_socket_cap_is_dropped_unread(edge):
 
 @pytest.mark.parametrize(("body", "needle"), [
     ("[" * 5000 + "]" * 5000, "nested deeper than"),
-    ('{"v": 1, "type": "scan", "trajectory": [{"x": ' + "9" * 400 + ', "y": 1}]}',
+    ('{"v": 2, "type": "scan", "trajectory": [{"x": ' + "9" * 400 + ', "y": 1}]}',
      "a number longer than"),
-    ('{"v": 1, "type": "scan", "trajectory": [{"x": 1e300, "y": 1}]}', "outside the track"),
+    ('{"v": 2, "type": "scan", "trajectory": [{"x": 1e300, "y": 1}]}', "outside the track"),
 ])
 @pytest.mark.parametrize("client", ["dealer", "req"])
 def test_deep_nesting_and_huge_numbers_are_refused_before_parsing(edge, body, needle, client):
@@ -221,7 +221,7 @@ def test_fuzzed_messages_never_end_the_edge(edge):
         if kind == 0:
             msg = value()
         elif kind == 1:
-            msg = {"v": 1, "type": "scan", "trajectory": [bad_move() for _ in range(rng.integers(1, 4))]}
+            msg = {"v": 2, "type": "scan", "trajectory": [bad_move() for _ in range(rng.integers(1, 4))]}
         else:
             msg = {"v": value(), "type": value(), "trajectory": value()}
         reply = _ask(sock, json.dumps(msg, allow_nan=True))
@@ -256,7 +256,7 @@ def test_what_the_track_says_mid_scan_reaches_the_server_once():
     notices: queue.SimpleQueue = queue.SimpleQueue()
 
     class Held(_Scanner):
-        def scan(self, trajectory):
+        def scan(self, trajectory, stop_if=None):
             notices.put("the track is held (Hold) at (1.000, 1.000) m: resume with ~")
             time.sleep(0.6)  # the agent passes it on while the scan goes on
             notices.put("the track is moving again")

@@ -7,21 +7,16 @@ these tests build and run it when it is there and skip, saying so, when it is no
 import dataclasses
 import os
 import signal
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 
 from rlsar.config import TrackConfig
 from rlsar.devices.grbl import GarbledStatus, GrblError, GrblTrack, parse_status
 from rlsar.errors import TrackError
+from tests.devices.firmware import Board
 
-# beside the project, or wherever RLSAR_GRBL_SIM says (a clone elsewhere, as CI makes)
-GRBL_SIM = Path(os.environ.get("RLSAR_GRBL_SIM")
-                or Path(__file__).resolve().parents[3] / "shared" / "tools" / "grbl-sim")
 # grbl-sim runs grbl's stepper interrupt and its main loop on two threads that share state without
 # locks (its README); under load the stepper was seen to sit still for 10 s in Run while reports
 # still came. A real board's interrupt cannot starve, so the driver's default track.stall_s stays
@@ -34,54 +29,6 @@ SMALL = TrackConfig(x=(0.0, 0.05), y=(0.0, 0.05), antenna_z=2.4, speed_mm_min=40
 # grbl-sim steps the AVR's 16 MHz clock in software (about 1.3 cores here) and falls behind real
 # time when the machine is busy (a CI run measured 0.45x real time). The driver gives a move up on
 # lost progress, not on lost time, so the tests need no allowance for it.
-
-
-@pytest.fixture(scope="module")
-def firmware_exe(tmp_path_factory):
-    if not (GRBL_SIM / "build.sh").exists():
-        pytest.skip(f"the grbl firmware simulator is not on this machine ({GRBL_SIM})")
-    out = tmp_path_factory.mktemp("grbl-build")
-    subprocess.run(["bash", str(GRBL_SIM / "build.sh"), str(out)], check=True, capture_output=True,
-                   timeout=120)
-    return out / "grbl_sim.exe"
-
-
-class Board:
-    """The firmware on a pty, with its EEPROM in ``state``; :meth:`power_cycle` restarts it."""
-
-    def __init__(self, exe, state):
-        self.exe, self.state = exe, state
-        self.bridge = None
-        self.url = self.power_on()
-
-    def power_on(self):
-        port_file = self.state / "port"
-        port_file.unlink(missing_ok=True)
-        self.bridge = subprocess.Popen(
-            [sys.executable, str(GRBL_SIM / "grbl_pty.py"), str(self.exe), "--dir", str(self.state),
-             "--port-file", str(port_file)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        deadline = time.monotonic() + 10
-        while not (port_file.exists() and port_file.read_text().strip()):
-            assert time.monotonic() < deadline, "grbl-sim did not start"
-            time.sleep(0.05)
-        self.url = f"serial://{port_file.read_text().strip()}"
-        return self.url
-
-    def firmware_pid(self):
-        out = subprocess.run(["pgrep", "-P", str(self.bridge.pid)], capture_output=True, text=True)
-        return int(out.stdout.split()[0])
-
-    def power_off(self):
-        self.bridge.send_signal(signal.SIGTERM)
-        try:
-            self.bridge.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self.bridge.kill()
-            self.bridge.wait()
-
-    def power_cycle(self):
-        self.power_off()
-        return self.power_on()
 
 
 @pytest.fixture

@@ -270,7 +270,8 @@ def test_a_thingmagic_exception_ends_the_scan_with_one_line(mercury, track, tmp_
     reader = ThingMagicReader("tmr:///dev/ttyACM0")
     threading.Timer(1.0, lambda: StandInMercuryReader.last.handler("Timeout")).start()
     message = _scan_until_fault(track, reader, tmp_path)
-    assert message == "scan stopped: ThingMagic reader tmr:///dev/ttyACM0: Timeout"
+    assert message == ("scan stopped: ThingMagic reader tmr:///dev/ttyACM0: Timeout (track held and "
+                       "grbl's buffer cleared)")
 
 
 def test_an_llrp_disconnect_ends_the_scan_with_one_line(monkeypatch, track, tmp_path):
@@ -286,7 +287,8 @@ def test_an_llrp_disconnect_ends_the_scan_with_one_line(monkeypatch, track, tmp_
         client.drop()
     threading.Timer(0.3, reads_then_drop).start()
     message = _scan_until_fault(track, reader, tmp_path)
-    assert message == "scan stopped: LLRP reader 10.0.0.9:5084 disconnected"
+    assert message == ("scan stopped: LLRP reader 10.0.0.9:5084 disconnected (track held and grbl's "
+                       "buffer cleared)")
 
 
 class GoesSilent(SimReader):

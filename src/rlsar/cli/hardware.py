@@ -9,18 +9,53 @@ import click
 from rlsar.cli.common import (
     SessionOutputs,
     cli,
-    echo_progress,
     max_steps_option,
     output_options,
     parse_targets,
 )
 from rlsar.config import load_settings
+from rlsar.errors import RlsarError
 from rlsar.records import write_json
 
 
 def echo_notice(message: str) -> None:
     """Print what the track says while a scan goes on (a hold, a feed override), once each."""
     click.echo(f"rlsar: {message}", err=True)
+
+
+def flight_line(start: tuple[float, float], moves, label: str) -> str:
+    """What a scan is about to fly: its length and its time at the moves' speeds."""
+    from rlsar.records import path_length_m
+
+    points = [start, *[(m.x, m.y) for m in moves]]
+    seconds = sum(path_length_m([a, b]) / (m.speed_mm_min / 60_000.0)
+                  for a, b, m in zip(points, points[1:], moves, strict=False))
+    speeds = sorted({m.speed_mm_min for m in moves})
+    speed = f"{speeds[0]:g} mm/min" if len(speeds) == 1 else f"{speeds[0]:g}–{speeds[-1]:g} mm/min"
+    return (f"{label}: {path_length_m(points):.2f} m to fly, about {_minutes(seconds)} at {speed}"
+            f" (the first result comes when it ends)")
+
+
+def _minutes(seconds: float) -> str:
+    return f"{int(seconds // 60)} min {int(round(seconds % 60)):02d} s"
+
+
+class RunClock:
+    """Progress lines for a run on hardware: each scan's line with the time since the start."""
+
+    def __init__(self) -> None:
+        import time
+
+        self.started = time.monotonic()
+
+    def echo(self, event) -> None:
+        """Print the scan's progress line with the elapsed time, on standard error."""
+        import time
+
+        from rlsar.experiments.episode import progress_line
+
+        line = progress_line(event.step, event.distance_m, event.estimates)
+        click.echo(f"{line}  elapsed {_minutes(time.monotonic() - self.started)}", err=True)
 
 
 def _open_track(url: str, settings, on_notice=echo_notice):
@@ -37,7 +72,13 @@ def _open_track(url: str, settings, on_notice=echo_notice):
         emulator = GrblEmulator(time_scale=scale).start()
         url = emulator.port_url
     track = GrblTrack(url, settings.track, on_notice=on_notice)
-    track.connect()
+    try:
+        track.connect()
+    except BaseException:  # the port is freed, so that someone can fix the board at a terminal
+        track.close()
+        if emulator is not None:
+            emulator.stop()
+        raise
     return track, emulator
 
 
@@ -87,9 +128,33 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
         echo_notice(message)
         notices.put(message)
 
-    scanner, track, emulator = _local_scanner(track_url, reader_url, scene, settings, seed, record,
-                                              tell)
-    agent = EdgeAgent(scanner, bind, keys=keys_dir, notices=notices,
+    if keys_dir is not None:
+        from rlsar.devices.edge_keys import require_private
+
+        require_private(keys_dir / "server.key_secret")
+    import numpy as np
+
+    from rlsar.devices.reader_urls import open_reader
+    from rlsar.devices.scanner import HardwareScanner
+
+    # a reader URL that cannot work is refused now; a board or reader that fails is reported
+    reader = open_reader(reader_url, scene=scene, settings=settings, rng=np.random.default_rng(seed))
+    opened: list = []  # the (track, emulator) in use
+
+    def open_scanner() -> HardwareScanner:
+        track, emulator = _open_track(track_url, settings, tell)
+        opened.append((track, emulator))
+        return HardwareScanner(track, reader, record=record, silence_s=settings.reader.silence_s)
+
+    scanner, fault = None, None
+    try:
+        scanner = open_scanner()
+    except RlsarError as exc:
+        fault = str(exc)
+        click.echo(f"rlsar edge: cannot scan: {fault}; serving anyway, so that the server can say "
+                   f"so (the track is tried again at each hello)", err=True)
+    agent = EdgeAgent(scanner, bind, keys=keys_dir, notices=notices, lease_s=settings.edge.lease_s,
+                      fault=fault, reopen=open_scanner,
                       track_bounds={"x": list(settings.track.x), "y": list(settings.track.y),
                                     "min_speed_mm_min": settings.track.min_speed_mm_min})
     click.echo(f"rlsar edge: serving on {bind}", err=True)
@@ -99,9 +164,10 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
         pass
     finally:
         agent.close()
-        track.close()
-        if emulator is not None:
-            emulator.stop()
+        for track, emulator in opened:
+            track.close()
+            if emulator is not None:
+                emulator.stop()
 
 
 @cli.command()
@@ -122,16 +188,18 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
 @click.option("--timeout", "timeout_s", default=5.0, show_default=True,
               help="give up after the edge is silent this long [s]")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@click.option("--quiet", is_flag=True, help="no progress lines (faults and notices still print)")
 @output_options
 def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
         reader_url: str | None, scene_path: str | None, planner: str, targets: str | None,
         max_steps: int, record: Path | None, config_path: str, seed: int, timeout_s: float,
-        json_out: str, twin_path: Path | None, twin_live: bool, cloud_path: Path | None,
-        camera: bool, no_db: bool, db_path: str | None) -> None:
+        json_out: str, quiet: bool, twin_path: Path | None, twin_live: bool,
+        cloud_path: Path | None, camera: bool, no_db: bool, db_path: str | None) -> None:
     """The closed loop on real hardware, through an edge agent or with local devices."""
     import numpy as np
 
     from rlsar.experiments.episode import Episode
+    from rlsar.paths import tau_init
     from rlsar.planner import SessionAwarePlanner
     from rlsar.planning.registry import make_planner
     from rlsar.session import Session
@@ -167,8 +235,12 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     outputs = SessionOutputs(settings, scene, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
                        no_db=no_db, command="run", planner=planner, source=edge_url or track_url,
                        cloud_path=cloud_path, camera=camera)
+    clock = RunClock()
+    if not quiet:
+        click.echo(f"rlsar: {flight_line(scanner.position, tau_init(settings.track), 'tau_init')}",
+                   err=True)
     session = Session(scanner, settings, targets=target_list, max_steps=max_steps,
-                      listeners=[echo_progress, *outputs.listeners])
+                      listeners=[*([] if quiet else [clock.echo]), *outputs.listeners])
     try:
         result = session.run(chosen, rng=np.random.default_rng(seed))
     finally:

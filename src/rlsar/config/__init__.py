@@ -11,6 +11,7 @@ from rlsar.config.sections import (
     SPEED_OF_LIGHT,
     CameraConfig,
     ConvergenceConfig,
+    EdgeConfig,
     GridConfig,
     RadioConfig,
     ReaderConfig,
@@ -25,7 +26,7 @@ from rlsar.config.training import TrainConfig
 
 __all__ = [
     "BOUND_TOLERANCE_M", "DEFAULT_MAX_STEPS", "GRBL_MIN_FEED_MM_MIN", "PACKAGED_CONFIGS",
-    "SPEED_OF_LIGHT", "CameraConfig",
+    "SPEED_OF_LIGHT", "CameraConfig", "EdgeConfig",
     "ConvergenceConfig", "GridConfig", "RadioConfig", "ReaderConfig", "RegionConfig", "SarConfig",
     "Settings", "SimConfig", "SiteConfig", "Span", "TrackConfig", "TrainConfig", "load_settings",
     "settings_from_dict", "settings_to_dict",

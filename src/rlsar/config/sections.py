@@ -268,6 +268,19 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class EdgeConfig:
+    """The edge agent at the track (thesis §4.1; docs/hardware.md, "The lease")."""
+
+    lease_s: float = 3.0  # [s] no word from the server this long mid-scan: the edge holds the track
+
+    def check(self) -> None:
+        """Raise ConfigError, naming the key, if the lease is shorter than two server heartbeats."""
+        if not (math.isfinite(self.lease_s) and self.lease_s >= 2.0):
+            raise ConfigError(f"edge.lease_s: must be at least 2 s (the server renews the lease "
+                              f"every second), got {self.lease_s:g}")
+
+
+@dataclass(frozen=True)
 class SiteConfig:
     """Where a run happens: the store and the track, so one inventory can hold many of each."""
 
@@ -325,6 +338,7 @@ class Settings:
     sim: SimConfig = field(default_factory=SimConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     site: SiteConfig = field(default_factory=SiteConfig)
+    edge: EdgeConfig = field(default_factory=EdgeConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
     def check(self) -> None:

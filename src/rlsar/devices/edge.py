@@ -4,8 +4,10 @@ The edge (on the Raspberry Pi) owns the track and the reader; the server
 runs the closed loop against an :class:`EdgeScanner`, which is a Scanner
 like any other. Messages are JSON with a protocol version ``v``:
 
-- server → edge: ``hello``; ``scan`` with a trajectory (the moves of ``trajectory.json``).
-- edge → server: ``hello`` (bounds, position); while scanning, ``feedback``
+- server → edge: ``hello``; ``scan`` with a trajectory (the moves of ``trajectory.json``);
+  while the scan runs, a ``lease`` renewal every second (:mod:`rlsar.devices.lease`).
+- edge → server: ``hello`` (bounds, position, or the ``fault`` that keeps the
+  edge from scanning: a board or reader it cannot use); while scanning, ``feedback``
   and ``reads`` chunks as they arrive, a ``heartbeat`` every second, and a
   ``status`` line when the track is held or its feed override changes;
   then ``done`` (the final position) or ``error`` (a one-line reason).
@@ -14,7 +16,9 @@ The edge binds to loopback unless CurveZMQ keys are given (``rlsar keys``);
 with keys, only clients whose public key is in ``authorized/`` get anything.
 A server that hears nothing for ``timeout_s`` stops with a :class:`LinkError`
 (carrying the reads so far); CurveZMQ drops strangers silently, so the
-message names authentication as a likely cause.
+message names authentication among the likely causes. An edge that hears no
+renewal for ``[edge] lease_s`` holds the track, clears grbl's buffer and ends
+the scan: the track never flies on for a server that is gone.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from rlsar.devices.edge_keys import load_key
+from rlsar.devices.lease import RENEW_S, Lease
 from rlsar.devices.protocol import (
     MAX_SOCKET_BYTES,
     PROTOCOL_VERSION,
@@ -72,11 +77,25 @@ def _reads_from_json(cols: dict[str, list]) -> Reads:
 
 
 class EdgeAgent:
-    """Serves scans of a local Scanner (a HardwareScanner) to one server at a time."""
+    """Serves scans of a local Scanner (a HardwareScanner) to one server at a time.
+
+    Args:
+        scanner: the local scanner, or ``None`` while ``fault`` keeps the edge from scanning.
+        bind: the ZeroMQ endpoint to serve on.
+        keys: CurveZMQ key folder (needed beyond loopback).
+        track_bounds: the bounds every scan request is checked against.
+        notices: what the track says mid-scan, passed on as ``status`` lines.
+        lease_s: a scan whose server stops renewing for this long is held (``[edge] lease_s``).
+        fault: why the edge cannot scan (the board or reader it could not use); ``hello``
+            answers with it, so the server can say it.
+        reopen: tries again to open the scanner (after someone fixed the board); asked at
+            each ``hello`` while faulted, it returns the scanner or raises the new reason.
+    """
 
     def __init__(self, scanner: Any, bind: str, *, keys: str | Path | None = None,
                  track_bounds: dict[str, Any] | None = None,
-                 notices: queue.SimpleQueue | None = None) -> None:
+                 notices: queue.SimpleQueue | None = None, lease_s: float = 3.0,
+                 fault: str | None = None, reopen: Callable[[], Any] | None = None) -> None:
         zmq = _zmq()
         if not is_loopback(bind) and keys is None:
             raise LinkError(f"{bind}: binding beyond loopback needs CurveZMQ keys (rlsar keys DIR)")
@@ -87,6 +106,11 @@ class EdgeAgent:
                 raise ConfigError(f"{keys / 'authorized'}: no folder of authorised client keys "
                                   f"(rlsar keys {keys})")
         self.scanner = scanner
+        self.fault = fault if scanner is None else None
+        if scanner is None and fault is None:
+            raise ValueError("an edge without a scanner needs the fault that keeps it from scanning")
+        self.reopen = reopen
+        self.lease_s = lease_s
         self.track_bounds = track_bounds or {}
         self.notices = notices  # what the track says while a scan goes on, passed to the server
         self._stop = threading.Event()
@@ -152,26 +176,66 @@ class EdgeAgent:
             return False
         try:
             if msg["type"] == "hello":
-                self._send(envelope, {"type": "hello", "track": self.track_bounds,
-                                      "position": list(self.scanner.position)})
+                self._hello(envelope, retry=True)
+                return False
+            if msg["type"] == "lease":  # a renewal that came after its scan ended: no reply
                 return False
             if msg["type"] == "scan":
+                if self.scanner is None:
+                    raise ProtocolError(f"this edge cannot scan: {self.fault}")
                 moves = parse_trajectory(msg.get("trajectory"), self.track_bounds)
-                self._scan(envelope, moves)
+                self._scan(envelope, moves, msg.get("sent_s"))
                 return True
             raise ProtocolError(f"unknown type {msg['type']!r}")
         except ProtocolError as exc:
             self._send(envelope, {"type": "error", "message": error_text(exc)})
             return False
 
-    def _scan(self, ident: list[bytes], moves: list[Move]) -> None:
-        """Fly the moves, streaming rows; any exception ends the scan with an error, never "done"."""
+    def _hello(self, envelope: list[bytes], *, retry: bool) -> None:
+        """Answer ``hello``: the bounds and position, or the fault (tried once more first)."""
+        if self.scanner is None and retry and self.reopen is not None:
+            try:
+                self.scanner, self.fault = self.reopen(), None
+            except RlsarError as exc:
+                self.fault = str(exc)
+        if self.scanner is None:
+            self._send(envelope, {"type": "hello", "track": self.track_bounds, "position": None,
+                                  "fault": self.fault})
+            return
+        self._send(envelope, {"type": "hello", "track": self.track_bounds,
+                              "position": list(self.scanner.position)})
+
+    def _during_scan(self, ident: list[bytes], lease: Lease) -> None:
+        """Read what came while a scan runs: its server's renewals; anyone else is told it is busy."""
+        zmq = _zmq()
+        while self.sock.poll(0, zmq.POLLIN):
+            frames = self.sock.recv_multipart()
+            try:
+                envelope, msg = split_frames(frames)
+            except ProtocolError:
+                continue  # nothing a peer sends mid-scan may end or slow the scan
+            if msg["type"] == "lease":
+                if envelope == ident:
+                    lease.renew(msg.get("sent_s"))
+            elif msg["type"] == "hello":
+                self._hello(envelope, retry=False)
+            else:
+                self._send(envelope, {"type": "error", "message": "busy: a scan is in progress"})
+
+    def _scan(self, ident: list[bytes], moves: list[Move], sent_s: Any = None) -> None:
+        """Fly the moves, streaming rows; any exception ends the scan with an error, never "done".
+
+        The scan holds while its server renews the lease (``lease_s``); the
+        driver asks the lease before every move and with every position report.
+        """
         events: queue.Queue = queue.Queue()
         result: dict[str, Any] = {}
+        lease = Lease(self.lease_s)
+        lease.renew(sent_s)
 
         def work() -> None:
             try:
-                result["log"] = self.scanner.scan(moves)
+                result["log"] = self.scanner.scan(moves, stop_if=lease.lapsed)
             except RlsarError as exc:
                 result["error"] = str(exc)
             except Exception as exc:  # a scan's failure is its reply, never a crash of the edge
@@ -189,6 +253,7 @@ class EdgeAgent:
                 finished = events.get(timeout=CHUNK_S) is None
             except queue.Empty:
                 pass
+            self._during_scan(ident, lease)
             log = self.scanner.partial() if isinstance(self.scanner, LiveScanner) else None
             if log is not None:
                 sent_fb, sent_reads = self._send_new(ident, log, sent_fb, sent_reads)
@@ -267,11 +332,16 @@ class EdgeScanner:
             self.sock.curve_serverkey = server_pub
         self.sock.connect(endpoint)
         self.record = Path(record) if record is not None else None
+        self._renewed = time.monotonic()
         try:
             hello = self._request({"type": "hello"})
         except LinkError:
             self.close()
             raise
+        if hello.get("fault"):
+            self.close()
+            raise LinkError(f"edge {endpoint} cannot scan: "
+                            f"{' '.join(str(hello['fault']).split())[:500]}")
         self.track_bounds = hello.get("track", {})
         self._position = tuple(hello["position"])
 
@@ -280,15 +350,37 @@ class EdgeScanner:
         """Antenna (x, y) [m] as the edge last reported it."""
         return self._position  # type: ignore[return-value]
 
-    def _silent(self) -> LinkError:
+    def _silent(self, scanning: bool) -> LinkError:
+        if scanning:
+            return LinkError(
+                f"edge {self.endpoint} silent for {self.timeout_s:g} s mid-scan: the edge stopped "
+                f"or froze, or the network went down; without this server's lease the edge holds "
+                f"the track within edge.lease_s")
         return LinkError(
-            f"edge {self.endpoint} silent for {self.timeout_s:g} s: it stopped, the network is "
-            "down, or CurveZMQ authentication failed (an edge with keys drops a client whose "
-            "key is not in its authorized/ folder without a word)")
+            f"edge {self.endpoint} silent for {self.timeout_s:g} s; likely causes, most likely "
+            f"first: rlsar edge is not running there (start it, or read its service log); the "
+            f"address is wrong (the edge prints the one it serves on); the network is down; the "
+            f"CurveZMQ keys do not match (authentication: an edge with keys drops a client whose "
+            f"key is not in its authorized/ folder without a word)")
 
-    def _recv(self) -> dict[str, Any]:
-        if not self.sock.poll(int(self.timeout_s * 1000)):
-            raise self._silent()
+    def _renew(self) -> None:
+        """Renew the edge's lease on the scan in progress (its clock: this server's monotonic)."""
+        self.sock.send(json.dumps({"v": PROTOCOL_VERSION, "type": "lease",
+                                   "sent_s": time.monotonic()}).encode())
+        self._renewed = time.monotonic()
+
+    def _recv(self, *, scanning: bool = False) -> dict[str, Any]:
+        """The next message; while ``scanning``, the lease is renewed every RENEW_S meanwhile."""
+        deadline = time.monotonic() + self.timeout_s
+        while True:
+            now = time.monotonic()
+            if scanning and now - self._renewed >= RENEW_S:
+                self._renew()
+            wait = min(deadline - now, RENEW_S) if scanning else deadline - now
+            if self.sock.poll(max(0, int(wait * 1000))):
+                break
+            if time.monotonic() >= deadline:
+                raise self._silent(scanning)
         msg = json.loads(self.sock.recv())
         if msg.get("v") != PROTOCOL_VERSION:
             raise LinkError(f"edge {self.endpoint} speaks protocol {msg.get('v')}, "
@@ -306,8 +398,9 @@ class EdgeScanner:
         """Scan on the edge; on a lost link raise LinkError after saving what arrived."""
         from rlsar.devices.scanner import ScanAborted
 
-        self.sock.send(json.dumps({"v": PROTOCOL_VERSION, "type": "scan",
+        self.sock.send(json.dumps({"v": PROTOCOL_VERSION, "type": "scan", "sent_s": time.monotonic(),
                                    "trajectory": trajectory_to_list(trajectory)}).encode())
+        self._renewed = time.monotonic()
         rows: list[list[float]] = []
         parts: list[Reads] = []
         out = LogAppender(self.record) if self.record is not None else None
@@ -318,7 +411,7 @@ class EdgeScanner:
         try:
             while True:
                 try:
-                    msg = self._recv()
+                    msg = self._recv(scanning=True)
                 except LinkError as exc:
                     raise ScanAborted(str(exc), log()) from None
                 kind = msg.get("type")

@@ -73,7 +73,19 @@ def load_key(path: Path) -> tuple[bytes, bytes | None]:
 
     if not path.is_file():
         raise ConfigError(f"{path}: CurveZMQ key not found; make keys with rlsar keys {path.parent}")
+    if path.name.endswith("_secret"):
+        require_private(path)
     try:
         return zmq.auth.load_certificate(path)
     except (OSError, ValueError) as exc:
         raise ConfigError(f"{path}: CurveZMQ key unreadable ({exc})") from None
+
+
+def require_private(path: Path) -> None:
+    """Refuse a secret key that anyone but its owner may read (one ConfigError with the fix)."""
+    if not path.is_file():
+        return  # load_key says what is missing
+    mode = path.stat().st_mode & 0o777
+    if mode & 0o077:
+        raise ConfigError(f"{path}: a secret key readable by others (mode {mode:o}): anyone who can "
+                          f"read it can pose as this side of the link; chmod 600 {path}")

@@ -38,6 +38,7 @@ GREETING_TIMEOUT_S = 5.0
 LINE_TIMEOUT_S = 5.0
 STATUS_RETRY_S = 0.5  # [s] a status report not answered within this is asked for again
 START_TOLERANCE_M = 0.0005  # [m] a carriage this far outside the bounds still counts as inside
+HALT_TIMEOUT_S = 10.0  # [s] a halt waits this long for the carriage to decelerate in its hold
 
 class GrblTrack:
     """A 2D track driven by grbl 1.1 over a serial port.
@@ -289,6 +290,42 @@ class GrblTrack:
             self.port.flush()
         except OSError:
             pass
+
+    def halt(self) -> str:
+        """Stop and forget the move: feed hold, wait until the carriage stands, then clear grbl's buffer.
+
+        A hold alone leaves the rest of the move in grbl's planner: a later
+        cycle start (``~``, a pendant's button) would fly it with nobody
+        watching. Once grbl reports ``Hold:0`` (decelerated, standing) a soft
+        reset empties the buffer and keeps the machine position (grbl raises
+        no alarm for a reset while standing in a hold). Errors are swallowed:
+        this is the fault path, and the feed hold went first.
+
+        Returns:
+            What was done, in words (for the fault message).
+        """
+        self.hold()
+        deadline = time.monotonic() + HALT_TIMEOUT_S
+        state = ""
+        try:
+            while time.monotonic() < deadline:
+                status = self._status()
+                state = status.state
+                self.position_m = self._track_position(status)
+                if status.state == "Idle" or status.standing_in_hold:
+                    break
+                if state != "Hold":  # Alarm, Door, Check, Sleep: grbl moves nothing
+                    return f"track stopped in state {state}"
+                time.sleep(1.0 / self.poll_hz)
+            else:
+                return f"track held (still {state} after {HALT_TIMEOUT_S:g} s; grbl's buffer kept)"
+            self.reset()
+            self.command("G21 G90")
+            self._wco = self._work_offset()
+            self.poll()
+        except (TrackError, OSError) as exc:
+            return f"feed hold sent; the board did not confirm it ({exc})"
+        return "track held and grbl's buffer cleared"
 
     def _notice(self, message: str) -> None:
         if self.on_notice is not None:

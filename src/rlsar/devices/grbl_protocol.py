@@ -72,6 +72,12 @@ class Status:
     state: str
     mpos_mm: tuple[float, float, float]
     feed_override: int | None = None
+    code: int | None = None  # the state's sub-code: Hold:0 standing, Hold:1 decelerating; Door:N
+
+    @property
+    def standing_in_hold(self) -> bool:
+        """A feed hold that has finished decelerating (``Hold:0``): a reset now keeps the position."""
+        return self.state == "Hold" and self.code == 0
 
 
 _STATUS = re.compile(r"^<([^|>]+)\|(.*)>$")
@@ -101,7 +107,8 @@ def parse_status(line: str, wco_mm: tuple[float, float, float] | None) -> tuple[
         raise GarbledStatus(f"grbl: garbled status report: {line!r}") from None
     if feed is not None and not 1 <= feed <= 255:
         raise GarbledStatus(f"grbl: garbled feed override in {line!r}")
-    return Status(m.group(1).split(":")[0], pos, feed), wco_mm  # type: ignore[arg-type]
+    state, _, code = m.group(1).partition(":")
+    return Status(state, pos, feed, int(code) if code.isdigit() else None), wco_mm  # type: ignore[arg-type]
 
 
 def _xyz(text: str) -> tuple[float, float, float]:

@@ -17,7 +17,7 @@ from rlsar.records import Move
 from rlsar.records.files import is_finite_number
 from rlsar.records.trajectory import DEFAULT_SPEED_MM_MIN
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # 2: the server renews a lease on every scan (rlsar.devices.lease)
 MAX_MESSAGE_BYTES = 1 << 20  # [B] larger messages are answered with an error, unparsed
 MAX_SOCKET_BYTES = 16 * MAX_MESSAGE_BYTES  # [B] larger still: the socket drops them unread
 MAX_DEPTH = 16  # nesting of arrays and objects in one message (a scan needs 3)

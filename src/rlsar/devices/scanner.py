@@ -12,7 +12,7 @@ carries the partial log. A reader fails in the background either by saying so
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from rlsar.devices.grbl import GrblTrack
@@ -29,6 +29,10 @@ class ScanAborted(TrackError):
     def __init__(self, message: str, log: ScanLog) -> None:
         super().__init__(message)
         self.log = log
+
+
+class LeaseLapsed(TrackError):
+    """The one who asked for the scan stopped renewing it (the edge's lease)."""
 
 
 class HardwareScanner:
@@ -70,8 +74,15 @@ class HardwareScanner:
         with self._lock:
             return ScanLog.from_parts(self._fb_rows, list(self._read_parts))
 
-    def scan(self, trajectory: Sequence[Move]) -> ScanLog:
-        """Fly the moves, reading where flagged; on a fault raise ScanAborted with what was kept."""
+    def scan(self, trajectory: Sequence[Move], *,
+             stop_if: Callable[[], str | None] | None = None) -> ScanLog:
+        """Fly the moves, reading where flagged; on a fault raise ScanAborted with what was kept.
+
+        Args:
+            trajectory: the moves.
+            stop_if: asked before every move and with every feedback row; a reason it
+                returns stops the scan like a fault (the edge's lease, a lapsed server).
+        """
         fb_rows: list[tuple[float, float, float]] = []
         read_parts: list[Reads] = []
         with self._lock:  # a refused scan reports nothing, not the last scan's rows
@@ -109,6 +120,11 @@ class HardwareScanner:
                     f"antenna passed ({x:.2f}, {y:.2f}) m, where it read tags before "
                     f"([reader] silence_s = {self.silence_s:g}); check the reader and its antenna")
 
+        def check_lease() -> None:
+            reason = stop_if() if stop_if is not None else None
+            if reason:
+                raise LeaseLapsed(reason)
+
         def on_feedback(t: float, x: float, y: float) -> None:
             with self._lock:
                 fb_rows.append((t, x, y))
@@ -117,6 +133,7 @@ class HardwareScanner:
             if observe is not None:  # asked once per scan, not per feedback row
                 observe(t, x, y)
             check_reader(t, x, y)
+            check_lease()
 
         def log() -> ScanLog:
             with self._lock:
@@ -126,6 +143,7 @@ class HardwareScanner:
             self.reader.start(on_reads, on_fault)
             on_feedback(self.track.clock(), *self.track.poll())
             for m in trajectory:
+                check_lease()
                 if m.read and not reading.is_set():
                     quiet_since[0] = self.track.clock()
                     reading.set()
@@ -135,11 +153,14 @@ class HardwareScanner:
             reading.clear()
             check_reader(self.track.clock(), *self.track.position_m)
         except RlsarError as exc:
-            self.track.hold()
-            raise ScanAborted(f"scan stopped: {exc}", log()) from None
+            done = self.track.halt()
+            raise ScanAborted(f"scan stopped: {exc} ({done})", log()) from None
         except Exception as exc:  # any other fault stops the motion just the same
-            self.track.hold()
-            raise ScanAborted(f"scan stopped: {type(exc).__name__}: {exc}", log()) from exc
+            done = self.track.halt()
+            raise ScanAborted(f"scan stopped: {type(exc).__name__}: {exc} ({done})", log()) from exc
+        except BaseException:  # Ctrl-C or a signal turned into an exit: the track must not fly on
+            self.track.halt()
+            raise
         finally:
             self.reader.stop()
             if out is not None:
