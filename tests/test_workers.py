@@ -1,12 +1,15 @@
 """Fan-out on a real local Ray head: the same results as the local process pool."""
 
+import importlib.util
 import json
 import os
 import secrets
 import shutil
+import signal
 import socket
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -24,30 +27,64 @@ def _free_port():
 
 @pytest.fixture(scope="module")
 def ray_head(tmp_path_factory):
-    """A local head with token authentication, as a cluster should run; the test holds the token."""
-    pytest.importorskip("ray")
+    """A local head on loopback only, with token authentication; the test holds the token.
+
+    Ray turns ``--node-ip-address=127.0.0.1`` into the machine's outside address unless
+    ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` says this is a one-machine cluster; with both, every
+    Ray port listens on 127.0.0.1. The head runs in the foreground (``--block``) in a session of
+    its own, so the teardown stops exactly the processes it started, never anyone else's Ray.
+    """
+    if importlib.util.find_spec("ray") is None:
+        pytest.skip("ray is not installed (the rlsar[ray] extra)")
+    # Ray reads the variable when it is imported: this process's driver must see it first
+    assert "ray" not in sys.modules, "ray was imported before its loopback setting"
     ray_cli = shutil.which("ray") or str(Path(sys.executable).with_name("ray"))
     port = _free_port()
     temp = tmp_path_factory.mktemp("ray")
-    auth = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32)}
-    env = {**os.environ, **auth}
-    start = subprocess.run([ray_cli, "start", "--head", f"--port={port}", "--num-cpus=2",
-                            "--include-dashboard=false", "--disable-usage-stats",
-                            f"--temp-dir={temp}"], capture_output=True, text=True, timeout=180, env=env)
-    if start.returncode != 0:
-        pytest.skip(f"a local Ray head did not start: {start.stderr.strip().splitlines()[-1:]}")
-    saved = {k: os.environ.get(k) for k in auth}
-    os.environ.update(auth)
+    pinned = {"RAY_AUTH_MODE": "token", "RAY_AUTH_TOKEN": secrets.token_hex(32),
+              "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
+    env = {**os.environ, **pinned}
+    head = subprocess.Popen([ray_cli, "start", "--head", "--block", f"--port={port}",
+                             "--node-ip-address=127.0.0.1", "--num-cpus=2",
+                             "--include-dashboard=false", "--disable-usage-stats",
+                             f"--temp-dir={temp}"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=env, start_new_session=True)
+    said = []
+    for line in head.stdout:  # until it says it is up (or ends)
+        said.append(line.strip())
+        if "Ray runtime started" in line:
+            break
+    if head.poll() is not None:
+        pytest.skip(f"a local Ray head did not start: {said[-1:]}")
+    drain = threading.Thread(target=head.stdout.read, daemon=True)  # never blocks on a full pipe
+    drain.start()
+    saved = {k: os.environ.get(k) for k in pinned}
+    os.environ.update(pinned)
     yield f"127.0.0.1:{port}"
     import ray
 
     ray.shutdown()
-    subprocess.run([ray_cli, "stop", "--force"], capture_output=True, timeout=120, env=env)
+    os.killpg(head.pid, signal.SIGTERM)  # the head's own session: its raylet, GCS and workers
+    try:
+        head.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(head.pid, signal.SIGKILL)
+        head.wait()
+    drain.join(timeout=10)
+    head.stdout.close()
     for key, value in saved.items():
         if value is None:
             os.environ.pop(key, None)
         else:
             os.environ[key] = value
+
+
+def test_the_ray_head_listens_on_loopback_only(ray_head):
+    psutil = pytest.importorskip("psutil")  # Ray's own dependency
+    port = int(ray_head.rsplit(":", 1)[1])
+    listening = [c.laddr for c in psutil.net_connections("inet") if c.status == psutil.CONN_LISTEN]
+    gcs = [a for a in listening if a.port == port]
+    assert gcs and all(a.ip in ("127.0.0.1", "::ffff:127.0.0.1") for a in gcs), gcs
 
 
 def _rounds(folder):

@@ -62,6 +62,17 @@ def test_run_against_an_edge_on_loopback_localizes(setup):
         assert proc.returncode == 0, proc.stderr
         data = json.loads(out.read_text())
         assert data["steps"] <= 2 and data["total_distance_m"] > 6.0
+        lines = proc.stderr.strip().splitlines()  # what it is about to fly, then a line per scan
+        assert lines[0].startswith("rlsar: tau_init: ") and "6.71 m to fly, about 1 min 07 s" in lines[0]
+        assert lines[0].endswith("at 6000 mm/min (the first result comes when it ends)"), lines[0]
+        scans = [ln for ln in lines if " elapsed " in ln]
+        assert len(scans) == 1 + data["steps"] and "converged" in scans[0], lines
+        quiet = subprocess.run(
+            _cli("run", "--edge", f"tcp://127.0.0.1:{port}", "--scene", str(setup / "scene.json"),
+                 "--config", str(setup / "fast.toml"), "--max-steps", "0", "--planner", "spiral",
+                 "--json", str(setup / "quiet.json"), "--no-db", "--quiet"),
+            capture_output=True, text=True, timeout=120)
+        assert quiet.returncode == 0 and quiet.stderr == "", quiet.stderr
         for tag in data["tags"]:
             assert tag["error_m"] is not None and tag["error_m"] < 0.35, tag
         assert len(read_reads(setup / "rec" / "measurements.csv")) > 1000

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from rlsar.cli.common import cli
@@ -9,7 +11,7 @@ from rlsar.cli.common import cli
 
 @cli.group()
 def calibrate() -> None:
-    """Fit settings on held-out simulated sessions (docs/pipeline.md)."""
+    """Fit settings: on held-out simulated sessions (region), or on a site's surveyed tags (site)."""
 
 
 def _names(text: str) -> tuple[str, ...]:
@@ -55,3 +57,36 @@ def region(config_path: str, episodes: int, level: float, planners: str, tags: s
     current = list(configured.region_sigmas) or configured.region_sigma
     for line in fit.lines(str(current)):
         click.echo(line)
+
+
+@calibrate.command()
+@click.option("--config", "config_path", required=True,
+              help="the configuration the site layer extends: a TOML file or a built-in name")
+@click.option("--recording", "recordings", multiple=True, required=True,
+              type=click.Path(path_type=Path),
+              help="a recorded folder (measurements, feedback, scene.json of surveyed tags); repeat")
+@click.option("--out", "out_path", required=True, type=click.Path(path_type=Path),
+              help="the TOML layer to write")
+@click.option("--level", default=0.95, show_default=True,
+              type=click.FloatRange(0, 1, min_open=True, max_open=True),
+              help="the share of reference tags the region is to hold [0–1]")
+def site(config_path: str, recordings: tuple[Path, ...], out_path: Path, level: float) -> None:
+    """Fit the antenna's phase centre and the region's spread on surveyed tags; write a layer."""
+    import os
+
+    from rlsar.config import PACKAGED_CONFIGS, load_settings
+    from rlsar.experiments.site import calibrate_site
+    from rlsar.records import atomic_path
+
+    settings = load_settings(config_path)
+    if config_path in PACKAGED_CONFIGS or config_path == "thesis":
+        base = config_path
+    else:  # the layer names its base relative to itself, so the pair can move together
+        base = os.path.relpath(Path(config_path).resolve(), out_path.resolve().parent)
+    fit = calibrate_site(base, settings, recordings, level=level)
+    with atomic_path(out_path) as tmp:
+        tmp.write_text(fit.toml())
+    for line in fit.toml().splitlines():
+        if line.startswith("#"):
+            click.echo(line[2:], err=True)
+    click.echo(f"wrote {out_path}", err=True)

@@ -126,6 +126,7 @@ class SarConfig:
     region_sigma: float = 0.473  # spread of the error over the interval's voxel box; 0.473: the box itself
     region_coherence: tuple[float, ...] = ()  # ascending coherence bin edges; () : one σ for all
     region_sigmas: tuple[float, ...] = ()  # σ per coherence bin, one more than the edges
+    region_axis_factors: tuple[float, ...] = (1.0, 1.0, 1.0)  # σ's factor along x, y, z (three)
     max_memory_mb: float = 4096.0  # [MiB] a configuration estimated to need more is refused
     floor_reflection: float = 0.0  # Γ of the floor image in the steering phase (docs/pipeline.md); 0: off
     floor_pattern_exponent: float = 0.0  # q of the reader antenna's cos^q power pattern in the floor image
@@ -170,6 +171,11 @@ class SarConfig:
             if not self.refine:
                 raise ConfigError("sar.region_coherence: needs sar.refine = true (the coherence is "
                                   "the refined peak's)")
+        if len(self.region_axis_factors) != 3:
+            raise ConfigError(f"sar.region_axis_factors: three factors [x, y, z], got "
+                              f"{len(self.region_axis_factors)}")
+        for v in self.region_axis_factors:
+            _positive("sar.region_axis_factors", v)
         _positive("sar.max_memory_mb", self.max_memory_mb)
         if not 0 <= self.floor_reflection <= 0.7:
             raise ConfigError(f"sar.floor_reflection: must be in [0, 0.7], got {self.floor_reflection}")

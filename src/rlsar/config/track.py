@@ -18,6 +18,9 @@ class TrackConfig:
     x: Span = _span(0.0, 3.0)  # [m] antenna x bounds
     y: Span = _span(0.0, 2.0)  # [m] antenna y bounds
     antenna_z: float = 2.4  # [m] height of the antenna plane
+    # [m] the antenna's phase centre from the reported carriage position (x, y, z), as a site
+    # calibration on surveyed tags measures it (rlsar calibrate site); z adds to antenna_z
+    antenna_offset_m: tuple[float, ...] = (0.0, 0.0, 0.0)  # checked: three values
     speed_mm_min: float = 1000.0  # [mm/min] scan speed (thesis footnote 2)
     machine_origin: Span = _span(0.0, 0.0)  # [m] grbl machine position (MPos) of track point (0, 0)
     home: bool = False  # run grbl's homing cycle ($H) at connect
@@ -30,6 +33,13 @@ class TrackConfig:
         for key in ("x", "y", "machine_origin"):
             _coordinate(f"track.{key}", *getattr(self, key))
         _coordinate("track.antenna_z", self.antenna_z)
+        if len(self.antenna_offset_m) != 3:
+            raise ConfigError(f"track.antenna_offset_m: three offsets [x, y, z] in m, got "
+                              f"{len(self.antenna_offset_m)}")
+        _coordinate("track.antenna_offset_m", *self.antenna_offset_m)
+        if any(abs(v) > 1.0 for v in self.antenna_offset_m):
+            raise ConfigError(f"track.antenna_offset_m: {list(self.antenna_offset_m)} m; a phase "
+                              f"centre more than 1 m from the carriage is a unit error (mm for m?)")
         _increasing("track.x", self.x)
         _increasing("track.y", self.y)
         if not self.min_speed_mm_min >= GRBL_MIN_FEED_MM_MIN:

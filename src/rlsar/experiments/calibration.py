@@ -78,7 +78,7 @@ def _episode(args: tuple[str, str, int, int]) -> np.ndarray:
             if e.position is None:
                 continue
             scale = region_scale(settings.sar, e.coherence)
-            half_box = np.asarray(e.region) / (2.0 * scale)  # the unscaled box
+            half_box = np.asarray(e.region) / (2.0 * scale * np.asarray(settings.sar.region_axis_factors))
             score = float(np.max(np.abs(np.subtract(e.position, truth[e.epc])) / half_box))
             rows.append((event.step, score, float(e.converged), e.coherence))
 

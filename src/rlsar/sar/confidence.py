@@ -116,9 +116,14 @@ def region_scale(sar: SarConfig, coherence: float = math.nan) -> float:
 
 
 def region_sizes(half_box: Box, sar: SarConfig, coherence: float = math.nan) -> Box:
-    """The region's full sizes (c_x, c_y, c_z) [m]: the box scaled to the coverage."""
+    """The region's full sizes (c_x, c_y, c_z) [m]: the box scaled to the coverage.
+
+    ``[sar] region_axis_factors`` stretches σ per axis (a site fit on surveyed
+    tags measures that a real room errs more along one axis than another).
+    """
     k = 2.0 * region_scale(sar, coherence)
-    return (k * half_box[0], k * half_box[1], k * half_box[2])
+    fx, fy, fz = sar.region_axis_factors
+    return (k * fx * half_box[0], k * fy * half_box[1], k * fz * half_box[2])
 
 
 def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> float:

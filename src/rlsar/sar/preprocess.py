@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from rlsar.config import SPEED_OF_LIGHT, Settings
+from rlsar.config import SPEED_OF_LIGHT, Settings, TrackConfig
 from rlsar.records import Feedback, Reads
 from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey
 
@@ -274,9 +274,17 @@ def _continue_tails(rows: _SortedRows, seg: _Segments, keys: list[GroupKey],
 
 
 def _tag_groups(rows: _SortedRows, seg: _Segments, keys: list[GroupKey], continues: np.ndarray,
-                antenna_z: float) -> dict[str, CoherentGroups]:
-    """Per-tag groups: each tag's coherent segments as one block of rows."""
-    positions = np.column_stack([rows.xy, np.full(len(rows), antenna_z)])
+                track: TrackConfig) -> dict[str, CoherentGroups]:
+    """Per-tag groups: each tag's coherent segments as one block of rows.
+
+    The antenna positions are the phase centre's: the carriage's reported (x, y) at
+    ``antenna_z``, moved by ``track.antenna_offset_m``.
+    """
+    dx, dy, dz = track.antenna_offset_m
+    positions = np.column_stack([rows.xy, np.full(len(rows), track.antenna_z + dz)])
+    if dx or dy:
+        positions[:, 0] += dx
+        positions[:, 1] += dy
     groups: dict[str, CoherentGroups] = {}
     group_tag = rows.tag[seg.starts]
     for ti in np.unique(group_tag):
@@ -325,5 +333,5 @@ def prepare(
     keys = [(str(rows.epcs[rows.tag[a]]), int(rows.antenna[a]), int(rows.channel[a]))
             for a in seg.starts]
     continues = _continue_tails(rows, seg, keys, tails or {}, settings)
-    groups = _tag_groups(rows, seg, keys, continues, settings.track.antenna_z)
+    groups = _tag_groups(rows, seg, keys, continues, settings.track)
     return PreparedScan(groups, reads_per_tag, unplaced, seen, _open_tails(rows, seg, keys))
