@@ -3,6 +3,7 @@
     git clone https://github.com/dapowan/AdaRF      # the data and its authors' code
     pip install scipy                                # their code needs it; rlsar does not
     python tools/adarf.py ADARF_DIR [DATASETS] [WORKERS]
+    python tools/adarf.py site ADARF_DIR OUT [DATASETS]    # the site fit (tools/adarf_site.py)
 
 AdaRF's test sets (default datasets 2, 3, 4 and 5) hold real Impinj reads of
 tags in a vertical plane in front of an antenna that stops at 50 points 2 cm
@@ -78,8 +79,8 @@ def read_experiment(folder: Path) -> dict[str, np.ndarray]:
     return {k: np.asarray(v) for k, v in cols.items()}
 
 
-def rlsar_estimates(data: dict[str, np.ndarray], epcs: list[str], overrides: dict) -> dict:
-    """rlsar's (x, depth) per tag [m] from the experiment's reads."""
+def experiment_log(data: dict[str, np.ndarray]) -> ScanLog:
+    """One experiment as rlsar's two tables: each stop's reads inside its second, at the stop."""
     n = data["epc"].size
     order = np.lexsort((np.arange(n), data["point"]))
     point = data["point"][order]
@@ -89,11 +90,16 @@ def rlsar_estimates(data: dict[str, np.ndarray], epcs: list[str], overrides: dic
     x_at = {p: float(data["x"][data["point"] == p][0]) for p in stops}
     ft = np.concatenate([[p * STOP_S, p * STOP_S + 0.95] for p in stops])
     fx = np.concatenate([[x_at[p], x_at[p]] for p in stops])
-    log = ScanLog(Feedback.from_columns(ft, fx, np.zeros_like(fx)),
-                  Reads.from_columns(t, data["epc"][order], np.full(n, -50.0),
-                                     data["phase"][order], data["frequency"][order]))
+    return ScanLog(Feedback.from_columns(ft, fx, np.zeros_like(fx)),
+                   Reads.from_columns(t, data["epc"][order], np.full(n, -50.0),
+                                      np.mod(data["phase"][order], 2 * math.pi),  # 2π itself: 0
+                                      data["frequency"][order]))
+
+
+def rlsar_estimates(data: dict[str, np.ndarray], epcs: list[str], overrides: dict) -> dict:
+    """rlsar's (x, depth) per tag [m] from the experiment's reads."""
     out = {}
-    for e in Localizer(rlsar_settings(overrides), epcs).update(log):
+    for e in Localizer(rlsar_settings(overrides), epcs).update(experiment_log(data)):
         if e.position is not None:
             out[e.epc] = (e.position[0], ANTENNA_Z - e.position[2])
     return out
@@ -162,8 +168,8 @@ def one_experiment(args):
     return dataset, errors
 
 
-def experiments(root: Path, datasets: list[int]):
-    """(root, dataset, folder, {epc: (x, depth)}) of every test experiment, truth by AdaRF's code."""
+def experiments(root: Path, datasets: list[int], split: str = "test"):
+    """(root, dataset, folder, {epc: (x, depth)}) of every experiment of a split, truth by AdaRF's code."""
     sys.path.insert(0, str(root))
     import codes.config as cfg
     from codes.reconstruct_tag_location import create_truth
@@ -178,11 +184,11 @@ def experiments(root: Path, datasets: list[int]):
                 separation[f"19{items[0]}-{j:02d}-{items[3]}-{items[4]}"] = float(items[5])
     jobs = []
     for d in datasets:
-        conf = getattr(cfg, f"CONFIG_D{d}_TEST")
+        conf = getattr(cfg, f"CONFIG_D{d}_{split.upper()}")
         centres = __import__("codes.reconstruct_tag_location", fromlist=["read_config"]).read_config(
             str(root / "dataset" / "config.txt"), conf["year"])
         epcs = [e.decode().lower() for e in conf["EPC"]]
-        for folder in sorted((root / "dataset" / str(d) / "test").iterdir()):
+        for folder in sorted((root / "dataset" / str(d) / split).iterdir()):
             x_c, y = centres[folder.name]
             truth = create_truth(x_c, y, len(epcs), separation.get(folder.name, conf["separation"]),
                                  conf.get("line"), conf.get("line_spacing"))
@@ -191,6 +197,10 @@ def experiments(root: Path, datasets: list[int]):
 
 
 def main() -> None:
+    if sys.argv[1] == "site":
+        from adarf_site import main as site_main  # beside this file
+
+        return site_main(sys.argv[2:])
     root = Path(sys.argv[1]).resolve()
     datasets = [int(v) for v in (sys.argv[2] if len(sys.argv) > 2 else "2,3,4,5").split(",")]
     workers = int(sys.argv[3]) if len(sys.argv) > 3 else 2

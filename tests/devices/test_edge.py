@@ -6,7 +6,8 @@ import time
 
 import pytest
 
-from rlsar.devices.edge import EdgeAgent, EdgeScanner
+from rlsar.devices.edge import EdgeAgent
+from rlsar.devices.edge_client import EdgeScanner
 from rlsar.devices.edge_keys import make_keys
 from rlsar.errors import LinkError
 from rlsar.records import Scene, SceneTag, read_reads, write_scene

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import zmq
 
-from rlsar.devices.edge import EdgeAgent, EdgeScanner
+from rlsar.devices.edge import EdgeAgent
+from rlsar.devices.edge_client import EdgeScanner
 from rlsar.devices.protocol import (
     MAX_MESSAGE_BYTES,
     MAX_SOCKET_BYTES,

@@ -221,7 +221,7 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
     closers = []
     if edge_url is not None:
-        from rlsar.devices.edge import EdgeScanner
+        from rlsar.devices.edge_client import EdgeScanner
 
         scanner = EdgeScanner(edge_url, keys=keys_dir, timeout_s=timeout_s, record=record,
                               on_status=echo_notice)

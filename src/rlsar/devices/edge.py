@@ -1,7 +1,7 @@
 """The edge agent and its server link over ZeroMQ (thesis §4.1, chapter 7).
 
 The edge (on the Raspberry Pi) owns the track and the reader; the server
-runs the closed loop against an :class:`EdgeScanner`, which is a Scanner
+runs the closed loop against an :class:`~rlsar.devices.edge_client.EdgeScanner`, a Scanner
 like any other. Messages are JSON with a protocol version ``v``:
 
 - server → edge: ``hello``; ``scan`` with a trajectory (the moves of ``trajectory.json``);
@@ -27,7 +27,7 @@ import json
 import queue
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
@@ -35,7 +35,7 @@ from urllib.parse import urlparse
 import numpy as np
 
 from rlsar.devices.edge_keys import load_key
-from rlsar.devices.lease import RENEW_S, Lease
+from rlsar.devices.lease import Lease
 from rlsar.devices.protocol import (
     MAX_SOCKET_BYTES,
     PROTOCOL_VERSION,
@@ -46,11 +46,10 @@ from rlsar.devices.protocol import (
 )
 from rlsar.errors import ConfigError, LinkError, RlsarError, optional_import
 from rlsar.netaddr import is_loopback_host
-from rlsar.records import LogAppender, Move, Reads, ScanLog, trajectory_to_list
+from rlsar.records import Move, Reads, ScanLog
 from rlsar.scanner import LiveScanner
 
 HEARTBEAT_S = 1.0  # [s] edge heartbeat while a scan runs
-TIMEOUT_S = 5.0  # [s] silence after which the server gives the edge up
 CHUNK_S = 0.25  # [s] the edge batches rows this long before sending
 POLL_MS = 200  # [ms] the serve loop looks at its stop flag at least this often
 CLOSE_WAIT_S = 5.0  # [s] close() waits this long for a scan being served to end
@@ -69,11 +68,6 @@ def _reads_to_json(reads: Reads) -> dict[str, list]:
     return {"t": reads.t.tolist(), "epc": reads.epc.tolist(), "rssi_dbm": reads.rssi_dbm.tolist(),
             "phase_rad": reads.phase_rad.tolist(), "frequency_hz": reads.frequency_hz.tolist(),
             "antenna": reads.antenna.tolist()}
-
-
-def _reads_from_json(cols: dict[str, list]) -> Reads:
-    return Reads.from_columns(cols["t"], cols["epc"], cols["rssi_dbm"], cols["phase_rad"],
-                              cols["frequency_hz"], cols["antenna"])
 
 
 class EdgeAgent:
@@ -298,144 +292,4 @@ class EdgeAgent:
         self.sock.close(0)
         if self.auth is not None:
             self.auth.stop()
-        self.ctx.term()
-
-
-class EdgeScanner:
-    """The server's Scanner: asks an edge agent over ZeroMQ to scan, and streams the result back.
-
-    Args:
-        endpoint: the edge's ``tcp://host:port``.
-        keys: CurveZMQ key folder (``client.key_secret`` and ``server.key``), needed
-            for a non-loopback edge.
-        timeout_s: silence after which the edge is given up.
-        record: folder that receives every feedback row and read as it arrives.
-        on_status: told each ``status`` line the edge sends (a held track, a feed override).
-    """
-
-    def __init__(self, endpoint: str, *, keys: str | Path | None = None,
-                 timeout_s: float = TIMEOUT_S, record: str | Path | None = None,
-                 on_status: Callable[[str], None] | None = None) -> None:
-        zmq = _zmq()
-        self.endpoint = endpoint
-        self.on_status = on_status
-        self.timeout_s = timeout_s
-        self.keys = keys
-        if keys is not None:  # every key checked before the socket exists
-            pub, sec = load_key(Path(keys) / "client.key_secret")
-            server_pub, _ = load_key(Path(keys) / "server.key")
-        self.ctx = zmq.Context()
-        self.sock = self.ctx.socket(zmq.DEALER)
-        self.sock.setsockopt(zmq.LINGER, 0)
-        if keys is not None:
-            self.sock.curve_publickey, self.sock.curve_secretkey = pub, sec
-            self.sock.curve_serverkey = server_pub
-        self.sock.connect(endpoint)
-        self.record = Path(record) if record is not None else None
-        self._renewed = time.monotonic()
-        try:
-            hello = self._request({"type": "hello"})
-        except LinkError:
-            self.close()
-            raise
-        if hello.get("fault"):
-            self.close()
-            raise LinkError(f"edge {endpoint} cannot scan: "
-                            f"{' '.join(str(hello['fault']).split())[:500]}")
-        self.track_bounds = hello.get("track", {})
-        self._position = tuple(hello["position"])
-
-    @property
-    def position(self) -> tuple[float, float]:
-        """Antenna (x, y) [m] as the edge last reported it."""
-        return self._position  # type: ignore[return-value]
-
-    def _silent(self, scanning: bool) -> LinkError:
-        if scanning:
-            return LinkError(
-                f"edge {self.endpoint} silent for {self.timeout_s:g} s mid-scan: the edge stopped "
-                f"or froze, or the network went down; without this server's lease the edge holds "
-                f"the track within edge.lease_s")
-        return LinkError(
-            f"edge {self.endpoint} silent for {self.timeout_s:g} s; likely causes, most likely "
-            f"first: rlsar edge is not running there (start it, or read its service log); the "
-            f"address is wrong (the edge prints the one it serves on); the network is down; the "
-            f"CurveZMQ keys do not match (authentication: an edge with keys drops a client whose "
-            f"key is not in its authorized/ folder without a word)")
-
-    def _renew(self) -> None:
-        """Renew the edge's lease on the scan in progress (its clock: this server's monotonic)."""
-        self.sock.send(json.dumps({"v": PROTOCOL_VERSION, "type": "lease",
-                                   "sent_s": time.monotonic()}).encode())
-        self._renewed = time.monotonic()
-
-    def _recv(self, *, scanning: bool = False) -> dict[str, Any]:
-        """The next message; while ``scanning``, the lease is renewed every RENEW_S meanwhile."""
-        deadline = time.monotonic() + self.timeout_s
-        while True:
-            now = time.monotonic()
-            if scanning and now - self._renewed >= RENEW_S:
-                self._renew()
-            wait = min(deadline - now, RENEW_S) if scanning else deadline - now
-            if self.sock.poll(max(0, int(wait * 1000))):
-                break
-            if time.monotonic() >= deadline:
-                raise self._silent(scanning)
-        msg = json.loads(self.sock.recv())
-        if msg.get("v") != PROTOCOL_VERSION:
-            raise LinkError(f"edge {self.endpoint} speaks protocol {msg.get('v')}, "
-                            f"this server {PROTOCOL_VERSION}")
-        return msg
-
-    def _request(self, msg: dict[str, Any]) -> dict[str, Any]:
-        self.sock.send(json.dumps({"v": PROTOCOL_VERSION, **msg}).encode())
-        reply = self._recv()
-        if reply.get("type") == "error":
-            raise LinkError(f"edge {self.endpoint}: {reply['message']}")
-        return reply
-
-    def scan(self, trajectory: Sequence[Move]) -> ScanLog:
-        """Scan on the edge; on a lost link raise LinkError after saving what arrived."""
-        from rlsar.devices.scanner import ScanAborted
-
-        self.sock.send(json.dumps({"v": PROTOCOL_VERSION, "type": "scan", "sent_s": time.monotonic(),
-                                   "trajectory": trajectory_to_list(trajectory)}).encode())
-        self._renewed = time.monotonic()
-        rows: list[list[float]] = []
-        parts: list[Reads] = []
-        out = LogAppender(self.record) if self.record is not None else None
-
-        def log() -> ScanLog:
-            return ScanLog.from_parts(rows, parts)
-
-        try:
-            while True:
-                try:
-                    msg = self._recv(scanning=True)
-                except LinkError as exc:
-                    raise ScanAborted(str(exc), log()) from None
-                kind = msg.get("type")
-                if kind == "feedback":
-                    rows += msg["rows"]
-                    if out is not None:
-                        out.feedback(msg["rows"])
-                elif kind == "reads":
-                    reads = _reads_from_json(msg["cols"])
-                    parts.append(reads)
-                    if out is not None:
-                        out.reads(reads)
-                elif kind == "status" and self.on_status is not None:
-                    self.on_status(f"edge: {' '.join(str(msg.get('message')).split())[:500]}")
-                elif kind == "done":
-                    self._position = tuple(msg["position"])
-                    return log()
-                elif kind == "error":
-                    raise ScanAborted(f"edge: {msg['message']}", log())
-        finally:
-            if out is not None:
-                out.close()
-
-    def close(self) -> None:
-        """Close the link."""
-        self.sock.close(0)
         self.ctx.term()

@@ -294,15 +294,10 @@ class GrblTrack:
     def halt(self) -> str:
         """Stop and forget the move: feed hold, wait until the carriage stands, then clear grbl's buffer.
 
-        A hold alone leaves the rest of the move in grbl's planner: a later
-        cycle start (``~``, a pendant's button) would fly it with nobody
-        watching. Once grbl reports ``Hold:0`` (decelerated, standing) a soft
-        reset empties the buffer and keeps the machine position (grbl raises
-        no alarm for a reset while standing in a hold). Errors are swallowed:
-        this is the fault path, and the feed hold went first.
-
-        Returns:
-            What was done, in words (for the fault message).
+        A hold alone leaves the rest of the move in grbl's planner, for a later cycle start
+        (``~``) to fly unwatched. Once grbl reports ``Hold:0`` (standing) a soft reset empties
+        it and keeps the position (no alarm for a reset standing in a hold). Errors are
+        swallowed: this is the fault path. Returns what was done, in words.
         """
         self.hold()
         deadline = time.monotonic() + HALT_TIMEOUT_S

@@ -10,8 +10,8 @@ simulation are then measured on the site's own reads:
   per coherent group (tag, port, channel). The offset δ is the one under which
   the reads line up best: it maximises Σ_g |Σ_{k∈g} e^{j m(φ_k − 2 k_k r_k(δ))}|
   (m = 2 for a π-ambiguous reader), the hologram of eq. 3.8 evaluated at the
-  truth. Axes along which the aperture does not extend (a line scan) are not
-  observable and keep their offset of 0.
+  truth. Horizontal axes along which the aperture does not extend (across a
+  line scan) are not observable and keep their offset of 0.
 - **The region's spread**, per axis, by split-conformal calibration: for each
   located reference tag the score along each axis is |error| over the box's
   half-size; the axis spreads are the scores' ``level`` quantiles, and one
@@ -139,20 +139,22 @@ def _alignment(reads: _Reads, offset: np.ndarray, m: float, n_groups: int) -> fl
 
 
 def observable_axes(recordings: Sequence[SiteRecording]) -> tuple[bool, bool, bool]:
-    """Which offsets the apertures reveal: x and y where the antenna moved, z where either did."""
+    """Which offsets the apertures reveal: x and y where the antenna moved along them; z always.
+
+    The tags lie below the antenna, so a height offset changes every range to first order
+    even from a line scan; an offset across a line scan changes them only to second order.
+    """
     x = np.concatenate([r.log.feedback.x for r in recordings])
     y = np.concatenate([r.log.feedback.y for r in recordings])
-    fx, fy = np.ptp(x) >= MIN_APERTURE_M, np.ptp(y) >= MIN_APERTURE_M
-    return (bool(fx), bool(fy), bool(fx and fy))
+    return (bool(np.ptp(x) >= MIN_APERTURE_M), bool(np.ptp(y) >= MIN_APERTURE_M), True)
 
 
 def fit_phase_centre(recordings: Sequence[SiteRecording], settings: Settings,
                      axes: tuple[bool, bool, bool]) -> tuple[tuple[float, float, float], float, float]:
     """The phase-centre offset δ [m] (coordinate search), with the alignment at 0 and at δ.
 
-    A line aperture (the antenna moved along one axis) leaves the offset across it and in
-    height unresolved (only their distance to the line matters): there only the axis along the
-    line is fitted, and height where the aperture is two-dimensional.
+    A line aperture (the antenna moved along one axis) leaves the horizontal offset across it
+    unresolved: only the axes :func:`observable_axes` names are searched.
     """
     reads = _pooled(recordings, settings)
     m = 2.0 if settings.radio.phase_range == "pi" else 1.0
