@@ -67,8 +67,8 @@ def write_recording(job, out: Path) -> Path:
     return target
 
 
-def judge(args) -> list[tuple[float, bool]]:
-    """(2D error, region held) of every tag of one test recording under one configuration."""
+def judge(args) -> list[tuple[float, bool, float, float]]:
+    """(2D error, region held, region x and depth sizes) of every tag of one test recording."""
     folder, config = args
     from rlsar.records import read_recording, read_scene
 
@@ -81,7 +81,7 @@ def judge(args) -> list[tuple[float, bool]]:
             continue
         err = np.subtract(e.position, truth[e.epc])
         inside = bool(np.all(np.abs(err) <= np.asarray(e.region) / 2 + 1e-12))
-        out.append((math.hypot(err[0], err[2]), inside))
+        out.append((math.hypot(err[0], err[2]), inside, e.region[0], e.region[2]))
     return out
 
 
@@ -91,8 +91,9 @@ def main(argv: list[str]) -> None:
     workers = int(argv[3]) if len(argv) > 3 else 2
     out.mkdir(parents=True, exist_ok=True)
     (out / "adarf.toml").write_text(GEOMETRY)
-    print("| dataset | configuration | test tags | region holds | mean [m] | median [m] | p90 [m] |")
-    print("|---|---|---|---|---|---|---|")
+    print("| dataset | configuration | test tags | region holds | region x × depth, median [cm] | "
+          "mean [m] | median [m] | p90 [m] |")
+    print("|---|---|---|---|---|---|---|---|")
     for d in datasets:
         folders = {}
         for split in ("train", "test"):
@@ -115,5 +116,7 @@ def main(argv: list[str]) -> None:
                         for r in part]
             err = np.array([r[0] for r in rows])
             held = np.mean([r[1] for r in rows])
-            print(f"| D{d} | {label} | {len(rows)} | {held:.1%} | {err.mean():.3f} | "
+            size = np.median([r[2] for r in rows]) * 100, np.median([r[3] for r in rows]) * 100
+            print(f"| D{d} | {label} | {len(rows)} | {held:.1%} | {size[0]:.0f} × {size[1]:.0f} | "
+                  f"{err.mean():.3f} | "
                   f"{np.median(err):.3f} | {np.quantile(err, 0.9):.3f} |", flush=True)

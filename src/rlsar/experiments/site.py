@@ -11,7 +11,10 @@ simulation are then measured on the site's own reads:
   the reads line up best: it maximises Σ_g |Σ_{k∈g} e^{j m(φ_k − 2 k_k r_k(δ))}|
   (m = 2 for a π-ambiguous reader), the hologram of eq. 3.8 evaluated at the
   truth. Horizontal axes along which the aperture does not extend (across a
-  line scan) are not observable and keep their offset of 0.
+  line scan) are not observable and keep their offset of 0. An offset that
+  does not lower the reference tags' mean error by ``MIN_GAIN_M`` is not kept:
+  the reads can line up better under a shift that multipath or the tags' own
+  phase asks for, while the estimates get no better.
 - **The region's spread**, per axis, by split-conformal calibration: for each
   located reference tag the score along each axis is |error| over the box's
   half-size; the axis spreads are the scores' ``level`` quantiles, and one
@@ -47,6 +50,7 @@ OFFSET_SPAN_M = 0.2  # [m] the phase centre is searched this far from the carria
 OFFSET_STEPS_M = (0.01, 0.002)  # [m] coarse then fine search steps
 MIN_APERTURE_M = 0.05  # [m] an axis the antenna moved less along is not fitted
 MAX_READS = 60_000  # reads the offset search uses at most (an even subsample, seeded)
+MIN_GAIN_M = 0.002  # [m] a phase centre is kept only when it lowers the mean error this much
 
 
 @dataclass(frozen=True)
@@ -284,11 +288,14 @@ class SiteFit:
     def toml(self) -> str:
         """The layer that extends the base configuration, a comment block first."""
         names = "xyz"
-        fitted = ", ".join(names[i] for i in range(3) if self.axes[i]) or "none"
+        fitted = ", ".join(names[i] for i in range(3) if self.axes[i])
+        centre = (f"axes fitted {fitted}" if fitted else
+                  f"none kept (an offset did not lower the reference tags' error by "
+                  f"{MIN_GAIN_M * 1000:g} mm)")
         lines = [
             f"# rlsar calibrate site: fitted on {self.tags} located reference-tag sightings in "
             f"{self.recordings} recordings",
-            f"# phase centre: axes fitted {fitted}; the reads' alignment at the truth "
+            f"# phase centre: {centre}; the reads' alignment at the truth "
             f"{self.alignment[0]:.3f} with no offset, {self.alignment[1]:.3f} with it",
             f"# region: split-conformal at level {self.level:g}, per axis "
             f"(factors {', '.join(f'{v:.2f}' for v in self.factors)})",
@@ -313,18 +320,27 @@ class SiteFit:
         return "\n".join(lines)
 
 
+def _mean_error(scores: dict[str, list[TagScore]]) -> float:
+    errors = [float(np.linalg.norm(t.error)) for v in scores.values() for t in v]
+    return float(np.mean(errors)) if errors else math.inf
+
+
 def calibrate_site(base: str, settings: Settings, folders: Sequence[str | Path], *,
                    level: float = 0.95) -> SiteFit:
     """Fit the phase centre and the region's spread on surveyed recordings (module docstring)."""
     recordings = load_recordings(folders, settings)
     axes = observable_axes(recordings)
     offset, at_zero, aligned = fit_phase_centre(recordings, settings, axes)
-    fitted = with_site(settings, offset)
-    scores = {r.name: score_recording(r, fitted) for r in recordings}
-    base_scores = [s for r in recordings for s in score_recording(r, settings)]
-    if not any(scores.values()):
+    base_by = {r.name: score_recording(r, settings) for r in recordings}
+    base_scores = [s for v in base_by.values() for s in v]
+    if not base_scores:
         raise InputDataError("no reference tag was located in any recording: the reads do not "
                              "localize them (check the region and the reader's phase convention)")
+    scores = {r.name: score_recording(r, with_site(settings, offset)) for r in recordings}
+    if _mean_error(scores) > _mean_error(base_by) - MIN_GAIN_M:
+        # the reads lined up better, the estimates did not improve: multipath or the tags' own
+        # phase, not the antenna, moved the peak (seen in simulation, which has no offset)
+        offset, axes, scores = (0.0, 0.0, 0.0), (False, False, False), base_by
     spread = fit_spread([s for v in scores.values() for s in v], level, settings.sar.region_level)
     loro = []
     for rec in recordings if len(recordings) > 1 else ():
@@ -332,8 +348,7 @@ def calibrate_site(base: str, settings: Settings, folders: Sequence[str | Path],
         rest = [s for r in others for s in scores[r.name]]
         if not rest or not rec.truth:
             continue
-        own_offset, _, _ = fit_phase_centre(others, settings, axes) if any(o.truth for o in others) \
-            else ((0.0, 0.0, 0.0), 0, 0)
+        own_offset = fit_phase_centre(others, settings, axes)[0] if any(axes) else offset
         left_out = with_site(settings, own_offset, fit_spread(rest, level, settings.sar.region_level))
         mine = score_recording(rec, left_out)
         errors = [float(np.linalg.norm(s.error)) for s in mine]
