@@ -43,10 +43,15 @@ class SessionOutputs:
     def __init__(self, settings, scene, *, twin_path, twin_live, db_path, no_db,
                  command: str, planner: str | None = None, source: str | None = None,
                  cloud_path: Path | None = None, camera: bool = False) -> None:
+        from rlsar.experiments.reference import reference_truth
+
         self.listeners: list = []
         self.twin = None
         self.inventory = None
         self.run_id = None
+        self.reference_truth = reference_truth(settings)  # a bad file is refused before the run
+        self.reference_min_coverage = settings.site.reference_min_coverage
+        self.reference: dict | None = None  # the reference tags' summary, once finished
         if twin_path is not None or twin_live:
             from rlsar.twin import Twin, read_ply
 
@@ -74,7 +79,15 @@ class SessionOutputs:
             self.listeners.append(self.recorder)
 
     def finish(self, estimates, distance_m=None, all_converged=None) -> list[str]:
-        """Close the run in the inventory and the twin; returns the EPCs flagged as moved."""
+        """Close the run in the inventory and the twin; returns the EPCs flagged as moved.
+
+        With ``[site] reference_tags``, says how the reference tags fared (:attr:`reference`).
+        """
+        from rlsar.experiments.reference import reference_lines, reference_report
+
+        self.reference = reference_report(estimates, self.reference_truth)
+        for line in reference_lines(self.reference, self.reference_min_coverage):
+            click.echo(line, err=True)
         moved: list[str] = []
         if self.inventory is not None:
             error = self.recorder.error

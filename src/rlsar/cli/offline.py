@@ -58,8 +58,10 @@ def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -
     for listener in outputs.listeners:
         listener(event)
     outputs.finish(estimates)
-    write_json({"tags": [e.to_json() for e in estimates],
-                "unplaced_reads": localizer.unplaced_reads}, json_out)
+    data = {"tags": [e.to_json() for e in estimates], "unplaced_reads": localizer.unplaced_reads}
+    if outputs.reference is not None:
+        data["reference"] = outputs.reference
+    write_json(data, json_out)
     if json_out != "-":
         done = sum(e.converged for e in estimates)
         click.echo(f"localized {len(estimates)} tags ({done} converged), "

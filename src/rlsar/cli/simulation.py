@@ -52,7 +52,10 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
                            episode.result.all_converged)
     if moved and not quiet:
         click.echo(f"moved since the last run: {', '.join(moved)}", err=True)
-    write_json(episode.to_json(), json_out)
+    data = episode.to_json()
+    if outputs.reference is not None:
+        data["reference"] = outputs.reference
+    write_json(data, json_out)
 
 
 @cli.command()

@@ -293,12 +293,17 @@ class SiteConfig:
     store: str = "default"  # the store (site) name, as the inventory and its web map show it
     track: str = "default"  # the track's name within the store
     timezone: str = ""  # IANA name ("Europe/Berlin") the web map shows times in; "" = the viewer's
+    reference_tags: str = ""  # a scene.json of the site's surveyed reference tags; "" = none
+    reference_min_coverage: float = 0.8  # below this share held on them, every session warns
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a name is empty or the time zone unknown."""
         for key in ("store", "track"):
             if not getattr(self, key).strip():
                 raise ConfigError(f"site.{key}: must not be empty")
+        if not 0 < self.reference_min_coverage <= 1:
+            raise ConfigError(f"site.reference_min_coverage: must be in (0, 1], got "
+                              f"{self.reference_min_coverage:g}")
         if self.timezone:
             from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
