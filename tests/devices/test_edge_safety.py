@@ -58,6 +58,8 @@ class Emulated:
         self.emu.start()
         self.url = self.emu.port_url
 
+    watch_s = 6.0  # its motion is exact: a carriage flying on at 8 mm/s shows within seconds
+
     def position_mm(self):
         return (float(self.emu.pos[0]), float(self.emu.pos[1]))
 
@@ -114,6 +116,11 @@ def _moved_mm(a, b):
     return max(abs(a[0] - b[0]), abs(a[1] - b[1]))
 
 
+def _watch_s(board):
+    """How long a stopped carriage is watched: 15 s on the firmware (the issue's bound)."""
+    return getattr(board, "watch_s", 15.0)
+
+
 def _stop(proc):
     if proc.poll() is None:
         proc.kill()
@@ -133,10 +140,10 @@ def test_a_killed_server_stops_the_carriage_within_the_lease(files, board):
         killed = time.monotonic()
         time.sleep(LEASE_S + 2.0)
         stopped_at = board.position_mm()
-        time.sleep(15.0)
+        time.sleep(_watch_s(board))
         assert _moved_mm(board.position_mm(), stopped_at) < STILL_MM, \
             f"the carriage flew on from {stopped_at} to {board.position_mm()} mm"
-        assert time.monotonic() - killed > 15.0
+        assert time.monotonic() - killed > LEASE_S + 2.0 + _watch_s(board)
         assert edge.poll() is None  # the edge serves on, for the next server
     finally:
         _stop(run)
@@ -158,7 +165,7 @@ def test_a_paused_edge_does_not_fly_on_when_it_wakes(files, board):
         woke = board.position_mm()
         time.sleep(2.0)
         settled = board.position_mm()
-        time.sleep(13.0)
+        time.sleep(_watch_s(board))
         assert _moved_mm(board.position_mm(), settled) < STILL_MM, \
             f"after SIGCONT the carriage went from {settled} to {board.position_mm()} mm"
         assert _moved_mm(settled, woke) < 20.0  # at most the deceleration of a move under way
