@@ -176,6 +176,27 @@ def test_a_paused_edge_does_not_fly_on_when_it_wakes(files, board):
         _stop(edge)
 
 
+@pytest.mark.slow  # a scan stopped by its service manager, per board
+def test_a_stopped_edge_holds_the_track_before_it_exits(files, board):
+    port = _port()
+    edge = _edge(files, board, port)
+    run = _run(files, port)
+    try:
+        _wait_moving(board)
+        edge.send_signal(signal.SIGTERM)  # systemctl stop, a plain kill
+        assert edge.wait(timeout=30) == 0
+        exited_at = board.position_mm()
+        time.sleep(2.0)  # grbl-sim's step log trails its reports on a busy machine
+        stopped_at = board.position_mm()
+        assert _moved_mm(stopped_at, exited_at) < 10.0  # at most the rest of a deceleration
+        time.sleep(_watch_s(board))
+        assert _moved_mm(board.position_mm(), stopped_at) < STILL_MM, \
+            f"the carriage flew on from {stopped_at} to {board.position_mm()} mm"
+    finally:
+        _stop(run)
+        _stop(edge)
+
+
 def test_old_renewals_read_after_a_pause_do_not_renew_the_lease():
     now = [100.0]
     lease = Lease(3.0, clock=lambda: now[0])

@@ -23,6 +23,19 @@ def echo_notice(message: str) -> None:
     click.echo(f"rlsar: {message}", err=True)
 
 
+def stop_on_sigterm() -> None:
+    """Make SIGTERM (systemd's stop, a plain ``kill``) unwind like Ctrl-C, so the track is held.
+
+    By default Python dies at once on SIGTERM, leaving grbl to fly the move it holds.
+    """
+    import signal
+
+    def unwind(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, unwind)
+
+
 def flight_line(start: tuple[float, float], moves, label: str) -> str:
     """What a scan is about to fly: its length and its time at the moves' speeds."""
     from rlsar.records import path_length_m
@@ -118,6 +131,7 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
     from rlsar.devices.edge import EdgeAgent
     from rlsar.sim.scene import load_scene, settings_on_a_real_track
 
+    stop_on_sigterm()
     settings = load_settings(config_path)
     scene = load_scene(scene_path) if scene_path else None
     if scene is not None:  # the configuration bounds the real track, whatever the scene says
@@ -207,6 +221,7 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
 
     if (edge_url is None) == (track_url is None):
         raise click.UsageError("give either --edge or --track with --reader")
+    stop_on_sigterm()
     if track_url is not None and reader_url is None:
         raise click.UsageError("--track needs --reader")
     settings = load_settings(config_path)

@@ -52,7 +52,7 @@ from rlsar.scanner import LiveScanner
 HEARTBEAT_S = 1.0  # [s] edge heartbeat while a scan runs
 CHUNK_S = 0.25  # [s] the edge batches rows this long before sending
 POLL_MS = 200  # [ms] the serve loop looks at its stop flag at least this often
-CLOSE_WAIT_S = 5.0  # [s] close() waits this long for a scan being served to end
+CLOSE_WAIT_S = 15.0  # [s] close() waits this long for a scan being served to end (its halt)
 
 
 def _zmq() -> Any:
@@ -227,9 +227,14 @@ class EdgeAgent:
         lease = Lease(self.lease_s)
         lease.renew(sent_s)
 
+        def stop_if() -> str | None:  # a lapsed lease, or this edge shutting down (close())
+            if self._stop.is_set():
+                return "the edge is shutting down (SIGTERM, Ctrl-C or close())"
+            return lease.lapsed()
+
         def work() -> None:
             try:
-                result["log"] = self.scanner.scan(moves, stop_if=lease.lapsed)
+                result["log"] = self.scanner.scan(moves, stop_if=stop_if)
             except RlsarError as exc:
                 result["error"] = str(exc)
             except Exception as exc:  # a scan's failure is its reply, never a crash of the edge
@@ -242,19 +247,24 @@ class EdgeAgent:
         thread.start()
         last_beat = time.monotonic()
         finished = False
-        while not finished:
-            try:
-                finished = events.get(timeout=CHUNK_S) is None
-            except queue.Empty:
-                pass
-            self._during_scan(ident, lease)
-            log = self.scanner.partial() if isinstance(self.scanner, LiveScanner) else None
-            if log is not None:
-                sent_fb, sent_reads = self._send_new(ident, log, sent_fb, sent_reads)
-            self._send_notices(ident)
-            if time.monotonic() - last_beat >= HEARTBEAT_S:
-                self._send(ident, {"type": "heartbeat"})
-                last_beat = time.monotonic()
+        try:
+            while not finished:
+                try:
+                    finished = events.get(timeout=CHUNK_S) is None
+                except queue.Empty:
+                    pass
+                self._during_scan(ident, lease)
+                log = self.scanner.partial() if isinstance(self.scanner, LiveScanner) else None
+                if log is not None:
+                    sent_fb, sent_reads = self._send_new(ident, log, sent_fb, sent_reads)
+                self._send_notices(ident)
+                if time.monotonic() - last_beat >= HEARTBEAT_S:
+                    self._send(ident, {"type": "heartbeat"})
+                    last_beat = time.monotonic()
+        except BaseException:  # SIGTERM or Ctrl-C mid-scan: the driver holds the track first
+            self._stop.set()
+            thread.join(timeout=CLOSE_WAIT_S)
+            raise
         final = result.get("log")
         if final is None and isinstance(self.scanner, LiveScanner):
             final = self.scanner.partial()
