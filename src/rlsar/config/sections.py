@@ -126,10 +126,10 @@ class SarConfig:
     region_sigma: float = 0.473  # spread of the error over the interval's voxel box; 0.473: the box itself
     region_coherence: tuple[float, ...] = ()  # ascending coherence bin edges; () : one σ for all
     region_sigmas: tuple[float, ...] = ()  # σ per coherence bin, one more than the edges
-    region_axis_factors: tuple[float, ...] = (1.0, 1.0, 1.0)  # σ's factor along x, y, z (three)
     max_memory_mb: float = 4096.0  # [MiB] a configuration estimated to need more is refused
     floor_reflection: float = 0.0  # Γ of the floor image in the steering phase (docs/pipeline.md); 0: off
     floor_pattern_exponent: float = 0.0  # q of the reader antenna's cos^q power pattern in the floor image
+    region_axis_factors: tuple[float, ...] = (1.0, 1.0, 1.0)  # σ's factor along x, y, z (three)
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""

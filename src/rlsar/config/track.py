@@ -18,15 +18,15 @@ class TrackConfig:
     x: Span = _span(0.0, 3.0)  # [m] antenna x bounds
     y: Span = _span(0.0, 2.0)  # [m] antenna y bounds
     antenna_z: float = 2.4  # [m] height of the antenna plane
-    # [m] the antenna's phase centre from the reported carriage position (x, y, z), as a site
-    # calibration on surveyed tags measures it (rlsar calibrate site); z adds to antenna_z
-    antenna_offset_m: tuple[float, ...] = (0.0, 0.0, 0.0)  # checked: three values
     speed_mm_min: float = 1000.0  # [mm/min] scan speed (thesis footnote 2)
     machine_origin: Span = _span(0.0, 0.0)  # [m] grbl machine position (MPos) of track point (0, 0)
     home: bool = False  # run grbl's homing cycle ($H) at connect
     min_speed_mm_min: float = 10.0  # [mm/min] slower moves are refused (a 3 m line would take 5 h)
     stall_s: float = 10.0  # [s] a move whose position stops changing this long (not held) is a fault
     hold_max_s: float = 600.0  # [s] a feed hold or open door is waited out this long, then a fault
+    # [m] the antenna's phase centre from the reported carriage position (x, y, z), as a site
+    # calibration on surveyed tags measures it (rlsar calibrate site); z adds to antenna_z
+    antenna_offset_m: tuple[float, ...] = (0.0, 0.0, 0.0)  # checked: three values
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
