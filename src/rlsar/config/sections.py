@@ -130,6 +130,7 @@ class SarConfig:
     floor_reflection: float = 0.0  # Γ of the floor image in the steering phase (docs/pipeline.md); 0: off
     floor_pattern_exponent: float = 0.0  # q of the reader antenna's cos^q power pattern in the floor image
     region_axis_factors: tuple[float, ...] = (1.0, 1.0, 1.0)  # σ's factor along x, y, z (three)
+    region_margin_m: tuple[float, ...] = (0.0, 0.0, 0.0)  # [m] added to the region's half-sizes x, y, z
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -176,6 +177,9 @@ class SarConfig:
                               f"{len(self.region_axis_factors)}")
         for v in self.region_axis_factors:
             _positive("sar.region_axis_factors", v)
+        if len(self.region_margin_m) != 3 or not all(0 <= v <= 5 for v in self.region_margin_m):
+            raise ConfigError(f"sar.region_margin_m: three margins [x, y, z] of 0–5 m, got "
+                              f"{list(self.region_margin_m)}")
         _positive("sar.max_memory_mb", self.max_memory_mb)
         if not 0 <= self.floor_reflection <= 0.7:
             raise ConfigError(f"sar.floor_reflection: must be in [0, 0.7], got {self.floor_reflection}")

@@ -25,7 +25,7 @@ import numpy as np
 
 from rlsar.config import load_settings
 from rlsar.experiments.episode import run_episode
-from rlsar.sar.confidence import region_scale
+from rlsar.sar.confidence import unscaled_box
 from rlsar.session import StepEvent
 from rlsar.sim.scene import random_scene
 from rlsar.workers import single_threaded_children
@@ -77,8 +77,7 @@ def _episode(args: tuple[str, str, int, int]) -> np.ndarray:
         for e in event.estimates:
             if e.position is None:
                 continue
-            scale = region_scale(settings.sar, e.coherence)
-            half_box = np.asarray(e.region) / (2.0 * scale * np.asarray(settings.sar.region_axis_factors))
+            half_box = unscaled_box(e.region, settings.sar, e.coherence)
             score = float(np.max(np.abs(np.subtract(e.position, truth[e.epc])) / half_box))
             rows.append((event.step, score, float(e.converged), e.coherence))
 

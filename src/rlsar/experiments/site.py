@@ -15,11 +15,11 @@ simulation are then measured on the site's own reads:
   does not lower the reference tags' mean error by ``MIN_GAIN_M`` is not kept:
   the reads can line up better under a shift that multipath or the tags' own
   phase asks for, while the estimates get no better.
-- **The region's spread**, per axis, by split-conformal calibration: for each
-  located reference tag the score along each axis is |error| over the box's
-  half-size; the axis spreads are the scores' ``level`` quantiles, and one
-  common factor makes the joint score (the worst axis over its spread) hold
-  ``level`` of the tags with the finite-sample rank ⌈(n + 1)·level⌉.
+- **The region's spread**, per axis, by split-conformal calibration: each
+  half-size is a mix of the hologram's box scaled and a margin in metres
+  (:func:`fit_spread`), and one common factor makes the joint score (the worst
+  axis) hold ``level`` of the reference tags with the finite-sample rank
+  ⌈(n + 1)·level⌉.
 
 Leave-one-recording-out: each recording is localized with the phase centre
 and spread fitted on the others, and the region's coverage and the error on
@@ -42,7 +42,7 @@ import numpy as np
 from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.errors import InputDataError
 from rlsar.records import ScanLog, read_recording, read_scene
-from rlsar.sar.confidence import region_scale
+from rlsar.sar.confidence import region_sizes, unscaled_box
 from rlsar.sar.localizer import Localizer
 from rlsar.sar.preprocess import synchronise
 
@@ -203,8 +203,7 @@ def score_recording(rec: SiteRecording, settings: Settings) -> list[TagScore]:
     for e in Localizer(settings, sorted(rec.truth)).update(rec.log):
         if e.position is None or not all(math.isfinite(v) for v in e.region):
             continue
-        scale = 2.0 * region_scale(settings.sar, e.coherence) * np.asarray(settings.sar.region_axis_factors)
-        half = np.asarray(e.region) / scale
+        half = unscaled_box(e.region, settings.sar, e.coherence)
         err = np.subtract(e.position, rec.truth[e.epc])
         out.append(TagScore(rec.name, e.epc, tuple(float(v) for v in err),
                             tuple(float(v) for v in half), float(e.coherence)))
@@ -223,37 +222,56 @@ def _rank_quantile(values: np.ndarray, level: float) -> float:
     return float(ordered[k - 1])
 
 
-def fit_spread(scores: Sequence[TagScore], level: float,
-               region_level: float) -> tuple[float, tuple[float, float, float]]:
-    """(region_sigma, region_axis_factors) that make the region hold ``level`` of the tags.
+@dataclass(frozen=True)
+class Spread:
+    """The region's fitted shape: half-size along axis a = k·f_a·box_a + m_a, k = σ·z(level)."""
 
-    The factors are the axes' score quantiles over the largest of them; σ is the common scale
-    of the joint score at ``level``, over the normal quantile that ``region_level`` applies.
+    sigma: float
+    factors: tuple[float, float, float]
+    margins: tuple[float, float, float]  # [m]
+
+
+def fit_spread(scores: Sequence[TagScore], level: float, region_level: float) -> Spread:
+    """The spread that makes the region hold ``level`` of the tags, as small as it can be.
+
+    Each axis' half-size is t·((1 − w)·r_a·box_a + w·e_a): r_a the ``level`` quantile of
+    |error| / box along the axis, e_a that of |error|, w the mix between a box the hologram
+    sizes and a margin the site's errors size, t the split-conformal factor of the joint
+    score (the worst axis). w is chosen among 0, 0.1 … 0.9 for the smallest mean region
+    (each axis over its e_a): on real reads the hologram's box can be centimetres where the
+    error is decimetres, and a pure ratio then asks for metres.
     """
-    s = np.array([t.scores for t in scores])
-    spread = np.maximum(np.quantile(s, level, axis=0), 1e-3)
-    joint = np.max(s / spread, axis=1)
-    factor = _rank_quantile(joint, level)
-    top = float(spread.max())
-    sigma = factor * top / _z(region_level)
-    return sigma, tuple(float(v / top) for v in spread)  # type: ignore[return-value]
+    err = np.abs(np.array([t.error for t in scores]))
+    box = np.maximum(np.array([t.half_box for t in scores]), 1e-6)
+    ratio = np.maximum(np.quantile(err / box, level, axis=0), 1e-3)
+    size = np.maximum(np.quantile(err, level, axis=0), 1e-4)
+    best = None
+    for w in np.arange(0.0, 0.95, 0.1):
+        unit = (1 - w) * ratio * box + w * size  # per tag and axis, before the factor t
+        t = _rank_quantile(np.max(err / unit, axis=1), level)
+        cost = float(np.mean(np.sum(t * unit / size, axis=1)))
+        if best is None or cost < best[0] - 1e-12:
+            best = (cost, w, t)
+    _, w, t = best
+    top = float(ratio.max())
+    return Spread(t * (1 - w) * top / _z(region_level),
+                  tuple(float(v / top) for v in ratio),  # type: ignore[arg-type]
+                  tuple(float(t * w * v) for v in size))  # type: ignore[arg-type]
 
 
-def with_site(settings: Settings, offset: Sequence[float],
-              spread: tuple[float, tuple[float, float, float]] | None = None) -> Settings:
+def with_site(settings: Settings, offset: Sequence[float], spread: Spread | None = None) -> Settings:
     """The settings with a fitted phase centre and, when given, a fitted spread (one bin)."""
     out = settings.replace("track", antenna_offset_m=tuple(float(v) for v in offset))
     if spread is not None:
-        sigma, factors = spread
-        out = out.replace("sar", region_sigma=sigma, region_axis_factors=factors,
-                          region_coherence=(), region_sigmas=())
+        out = out.replace("sar", region_sigma=spread.sigma, region_axis_factors=spread.factors,
+                          region_margin_m=spread.margins, region_coherence=(), region_sigmas=())
     return out
 
 
 def held(score: TagScore, settings: Settings) -> bool:
     """Whether the region the settings give this tag's box holds its true position."""
-    scale = region_scale(settings.sar, score.coherence) * np.asarray(settings.sar.region_axis_factors)
-    return bool(np.all(np.abs(score.error) <= scale * np.asarray(score.half_box) + 1e-12))
+    half = np.asarray(region_sizes(score.half_box, settings.sar, score.coherence)) / 2
+    return bool(np.all(np.abs(score.error) <= half + 1e-12))
 
 
 @dataclass(frozen=True)
@@ -267,8 +285,7 @@ class SiteFit:
     axes: tuple[bool, bool, bool]
     offset: tuple[float, float, float]
     alignment: tuple[float, float]  # at no offset, at the fitted one
-    sigma: float
-    factors: tuple[float, float, float]
+    spread: Spread
     loro: tuple[tuple[str, int, int, float], ...]  # (recording, tags located, held, mean error)
     base_held: float  # the base configuration's coverage on the same tags
     base_error: float
@@ -297,8 +314,9 @@ class SiteFit:
             f"{self.recordings} recordings",
             f"# phase centre: {centre}; the reads' alignment at the truth "
             f"{self.alignment[0]:.3f} with no offset, {self.alignment[1]:.3f} with it",
-            f"# region: split-conformal at level {self.level:g}, per axis "
-            f"(factors {', '.join(f'{v:.2f}' for v in self.factors)})",
+            f"# region: split-conformal at level {self.level:g}, per axis (factors "
+            f"{', '.join(f'{v:.2f}' for v in self.spread.factors)}; margins "
+            f"{', '.join(f'{v:.3f}' for v in self.spread.margins)} m)",
             f"# leave-one-recording-out: the region held {self.loro_coverage:.1%} of the left-out "
             f"reference tags; mean error {self.loro_error:.3f} m",
             f"# the base configuration on the same tags: held {self.base_held:.1%}, mean error "
@@ -311,8 +329,9 @@ class SiteFit:
             f"antenna_offset_m = [{', '.join(f'{v:.4f}' for v in self.offset)}]",
             "",
             "[sar]",
-            f"region_sigma = {self.sigma:.4f}",
-            f"region_axis_factors = [{', '.join(f'{v:.4f}' for v in self.factors)}]",
+            f"region_sigma = {self.spread.sigma:.4f}",
+            f"region_axis_factors = [{', '.join(f'{v:.4f}' for v in self.spread.factors)}]",
+            f"region_margin_m = [{', '.join(f'{v:.4f}' for v in self.spread.margins)}]",
             "region_coherence = []",
             "region_sigmas = []",
             "",
@@ -356,6 +375,6 @@ def calibrate_site(base: str, settings: Settings, folders: Sequence[str | Path],
                      float(np.mean(errors)) if errors else math.nan))
     return SiteFit(
         base, len(recordings), sum(len(v) for v in scores.values()), level, axes, offset,
-        (at_zero, aligned), spread[0], spread[1], tuple(loro),
+        (at_zero, aligned), spread, tuple(loro),
         float(np.mean([held(s, settings) for s in base_scores])) if base_scores else math.nan,
         float(np.mean([np.linalg.norm(s.error) for s in base_scores])) if base_scores else math.nan)

@@ -119,11 +119,19 @@ def region_sizes(half_box: Box, sar: SarConfig, coherence: float = math.nan) -> 
     """The region's full sizes (c_x, c_y, c_z) [m]: the box scaled to the coverage.
 
     ``[sar] region_axis_factors`` stretches σ per axis (a site fit on surveyed
-    tags measures that a real room errs more along one axis than another).
+    tags measures that a real room errs more along one axis than another), and
+    ``region_margin_m`` adds a floor to each half-size: on real reads the
+    hologram's box can be centimetres where the error is decimetres.
     """
     k = 2.0 * region_scale(sar, coherence)
-    fx, fy, fz = sar.region_axis_factors
-    return (k * fx * half_box[0], k * fy * half_box[1], k * fz * half_box[2])
+    (fx, fy, fz), (mx, my, mz) = sar.region_axis_factors, sar.region_margin_m
+    return (k * fx * half_box[0] + 2 * mx, k * fy * half_box[1] + 2 * my, k * fz * half_box[2] + 2 * mz)
+
+
+def unscaled_box(region: Box, sar: SarConfig, coherence: float = math.nan) -> np.ndarray:
+    """The box half-sizes [m] a region was scaled from: :func:`region_sizes` undone."""
+    k = 2.0 * region_scale(sar, coherence) * np.asarray(sar.region_axis_factors)
+    return (np.asarray(region) - 2.0 * np.asarray(sar.region_margin_m)) / k
 
 
 def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> float:
