@@ -95,22 +95,26 @@ def main(argv: list[str]) -> None:
           "mean [m] | median [m] | p90 [m] |")
     print("|---|---|---|---|---|---|---|---|")
     for d in datasets:
-        folders = {}
-        for split in ("train", "test"):
-            folders[split] = [write_recording(job, out / f"D{d}" / split)
-                              for job in experiments(root, [d], split)]
+        folders = {"test": [write_recording(job, out / f"D{d}" / "test")
+                            for job in experiments(root, [d], "test")]}
+        configs = [("realistic, no site fit", out / "adarf.toml")]
+        try:  # D5's training configuration lists 11 tags for 10 positions: no truth to fit on
+            folders["train"] = [write_recording(job, out / f"D{d}" / "train")
+                                for job in experiments(root, [d], "train")]
+        except ValueError as exc:
+            print(f"D{d}: no site fit, its training truth cannot be built ({exc})", file=sys.stderr)
+            folders["train"] = []
         site = out / f"D{d}" / "site.toml"
         args = [sys.executable, "-m", "rlsar.cli", "calibrate", "site", "--config",
                 str(out / "adarf.toml"), "--out", str(site)]
         for f in folders["train"]:
             args += ["--recording", str(f)]
-        fitted = subprocess.run(args, capture_output=True, text=True)
-        if fitted.returncode != 0:
-            print(f"D{d}: calibrate site failed: {fitted.stderr.strip()}", file=sys.stderr)
-            continue
-        print(fitted.stderr, file=sys.stderr)
-        for label, config in (("realistic, no site fit", out / "adarf.toml"),
-                              ("realistic + calibrate site", site)):
+        if folders["train"]:
+            fitted = subprocess.run(args, capture_output=True, text=True)
+            print(fitted.stderr, file=sys.stderr)
+            if fitted.returncode == 0:
+                configs.append(("realistic + calibrate site", site))
+        for label, config in configs:
             with ProcessPoolExecutor(workers) as pool:
                 rows = [r for part in pool.map(judge, [(f, str(config)) for f in folders["test"]])
                         for r in part]

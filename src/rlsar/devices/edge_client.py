@@ -28,7 +28,6 @@ def _reads_from_json(cols: dict[str, list]) -> Reads:
                               cols["frequency_hz"], cols["antenna"])
 
 
-
 class EdgeScanner:
     """The server's Scanner: asks an edge agent over ZeroMQ to scan, and streams the result back.
 
