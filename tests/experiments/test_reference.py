@@ -24,6 +24,7 @@ def test_a_session_reports_its_reference_tags_in_a_line_and_the_json(tmp_path, c
     _survey(tmp_path / "survey.json")
     code, data, err = _simulate(tmp_path, tmp_path / "survey.json", capsys)
     assert code == 0
+    assert data["region_source"] == "simulation"  # the packaged spread, no site fit
     ref = data["reference"]
     assert ref["surveyed"] == 6 and 0 < ref["located"] <= 6 and 0 <= ref["held"] <= ref["located"]
     assert ref["mean_error_m"] < 0.2

@@ -50,6 +50,7 @@ def test_the_site_fit_finds_the_phase_centre_and_holds_left_out_tags(recordings,
     text = out.read_text()
     assert text.startswith("# rlsar calibrate site: fitted on ") and 'extends = "calibrated"' in text
     settings = load_settings(str(out))
+    assert settings.sar.region_source.startswith("site: ") and "held left out" in settings.sar.region_source
     dx, dy, dz = settings.track.antenna_offset_m
     assert abs(dx - OFFSET[0]) < 0.004 and abs(dy - OFFSET[1]) < 0.004 and abs(dz) < 0.01, (dx, dy, dz)
     loro = next(line for line in text.splitlines() if "leave-one-recording-out" in line)

@@ -52,6 +52,7 @@ class SessionOutputs:
         self.reference_truth = reference_truth(settings)  # a bad file is refused before the run
         self.reference_min_coverage = settings.site.reference_min_coverage
         self.reference: dict | None = None  # the reference tags' summary, once finished
+        self.region_source = settings.sar.region_source
         if twin_path is not None or twin_live:
             from rlsar.twin import Twin, read_ply
 
@@ -77,6 +78,13 @@ class SessionOutputs:
                                                    furniture=_furniture(scene))
             self.recorder = InventoryRecorder(self.inventory, self.run_id)
             self.listeners.append(self.recorder)
+
+    def extras(self) -> dict:
+        """What every session's JSON adds: where the region was fitted, the reference tags."""
+        out: dict = {"region_source": self.region_source}
+        if self.reference is not None:
+            out["reference"] = self.reference
+        return out
 
     def finish(self, estimates, distance_m=None, all_converged=None) -> list[str]:
         """Close the run in the inventory and the twin; returns the EPCs flagged as moved.

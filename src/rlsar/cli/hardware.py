@@ -269,8 +269,7 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
                 "total_distance_m": round(result.distance_m, 6),
                 "all_converged": result.all_converged,
                 "tags": [e.to_json() for e in result.estimates]}
-    if outputs.reference is not None:
-        data["reference"] = outputs.reference
+    data.update(outputs.extras())
     write_json(data, json_out)
 
 

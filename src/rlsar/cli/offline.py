@@ -59,8 +59,7 @@ def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -
         listener(event)
     outputs.finish(estimates)
     data = {"tags": [e.to_json() for e in estimates], "unplaced_reads": localizer.unplaced_reads}
-    if outputs.reference is not None:
-        data["reference"] = outputs.reference
+    data.update(outputs.extras())
     write_json(data, json_out)
     if json_out != "-":
         done = sum(e.converged for e in estimates)

@@ -53,8 +53,7 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
     if moved and not quiet:
         click.echo(f"moved since the last run: {', '.join(moved)}", err=True)
     data = episode.to_json()
-    if outputs.reference is not None:
-        data["reference"] = outputs.reference
+    data.update(outputs.extras())
     write_json(data, json_out)
 
 
@@ -157,7 +156,7 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
                           listeners=[echo_progress, *outputs.listeners], record=out / "recording")
     outputs.finish(episode.result.estimates, episode.result.distance_m,
                    episode.result.all_converged)
-    result = episode.to_json()
+    result = {**episode.to_json(), **outputs.extras()}
     write_json(result, out / "result.json")
     flown = np.array([p for i, e in enumerate(episode.result.events)
                       for p in (e.path if i == 0 else e.path[1:])])

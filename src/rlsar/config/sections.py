@@ -131,6 +131,7 @@ class SarConfig:
     floor_pattern_exponent: float = 0.0  # q of the reader antenna's cos^q power pattern in the floor image
     region_axis_factors: tuple[float, ...] = (1.0, 1.0, 1.0)  # σ's factor along x, y, z (three)
     region_margin_m: tuple[float, ...] = (0.0, 0.0, 0.0)  # [m] added to the region's half-sizes x, y, z
+    region_source: str = "simulation"  # where the spread was fitted; calibrate site writes "site: …"
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""

@@ -332,6 +332,8 @@ class SiteFit:
             f"region_sigma = {self.spread.sigma:.4f}",
             f"region_axis_factors = [{', '.join(f'{v:.4f}' for v in self.spread.factors)}]",
             f"region_margin_m = [{', '.join(f'{v:.4f}' for v in self.spread.margins)}]",
+            f'region_source = "site: {self.tags} reference-tag sightings in {self.recordings} '
+            f'recordings, {self.loro_coverage:.1%} held left out"',
             "region_coherence = []",
             "region_sigmas = []",
             "",
