@@ -160,7 +160,9 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
         opened.append((track, emulator))
         return HardwareScanner(track, reader, record=record, silence_s=settings.reader.silence_s)
 
-    scanner, fault = None, None
+    import time
+
+    scanner, fault, started = None, None, time.monotonic()
     try:
         scanner = open_scanner()
     except RlsarError as exc:
@@ -168,7 +170,7 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
         click.echo(f"rlsar edge: cannot scan: {fault}; serving anyway, so that the server can say "
                    f"so (the track is tried again at each hello)", err=True)
     agent = EdgeAgent(scanner, bind, keys=keys_dir, notices=notices, lease_s=settings.edge.lease_s,
-                      fault=fault, reopen=open_scanner,
+                      fault=fault, reopen=open_scanner, failed_in_s=time.monotonic() - started,
                       track_bounds={"x": list(settings.track.x), "y": list(settings.track.y),
                                     "min_speed_mm_min": settings.track.min_speed_mm_min})
     click.echo(f"rlsar edge: serving on {bind}", err=True)

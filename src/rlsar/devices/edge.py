@@ -52,6 +52,7 @@ from rlsar.scanner import LiveScanner
 HEARTBEAT_S = 1.0  # [s] edge heartbeat while a scan runs
 CHUNK_S = 0.25  # [s] the edge batches rows this long before sending
 POLL_MS = 200  # [ms] the serve loop looks at its stop flag at least this often
+QUICK_REOPEN_S = 2.0  # [s] a board that failed faster than this is tried again before hello's answer
 CLOSE_WAIT_S = 15.0  # [s] close() waits this long for a scan being served to end (its halt)
 
 
@@ -84,12 +85,15 @@ class EdgeAgent:
             answers with it, so the server can say it.
         reopen: tries again to open the scanner (after someone fixed the board); asked at
             each ``hello`` while faulted, it returns the scanner or raises the new reason.
+        failed_in_s: how long the failed first attempt took (a slow one is retried after
+            answering ``hello``, not before).
     """
 
     def __init__(self, scanner: Any, bind: str, *, keys: str | Path | None = None,
                  track_bounds: dict[str, Any] | None = None,
                  notices: queue.SimpleQueue | None = None, lease_s: float = 3.0,
-                 fault: str | None = None, reopen: Callable[[], Any] | None = None) -> None:
+                 fault: str | None = None, reopen: Callable[[], Any] | None = None,
+                 failed_in_s: float = 0.0) -> None:
         zmq = _zmq()
         if not is_loopback(bind) and keys is None:
             raise LinkError(f"{bind}: binding beyond loopback needs CurveZMQ keys (rlsar keys DIR)")
@@ -104,6 +108,7 @@ class EdgeAgent:
         if scanner is None and fault is None:
             raise ValueError("an edge without a scanner needs the fault that keeps it from scanning")
         self.reopen = reopen
+        self._reopen_s = failed_in_s  # [s] how long the last attempt to open the scanner took
         self.lease_s = lease_s
         self.track_bounds = track_bounds or {}
         self.notices = notices  # what the track says while a scan goes on, passed to the server
@@ -186,18 +191,32 @@ class EdgeAgent:
             return False
 
     def _hello(self, envelope: list[bytes], *, retry: bool) -> None:
-        """Answer ``hello``: the bounds and position, or the fault (tried once more first)."""
-        if self.scanner is None and retry and self.reopen is not None:
-            try:
-                self.scanner, self.fault = self.reopen(), None
-            except RlsarError as exc:
-                self.fault = str(exc)
+        """Answer ``hello``: the bounds and position, or the fault (tried once more first).
+
+        A board that failed fast (a setting, an alarm) is tried again before the answer, so a
+        fix made at a terminal shows at once; one that took long to fail (no greeting) is
+        tried after it, so the server hears the reason within its timeout.
+        """
+        retry = retry and self.scanner is None and self.reopen is not None
+        if retry and self._reopen_s <= QUICK_REOPEN_S:
+            self._try_reopen()
+            retry = False
         if self.scanner is None:
             self._send(envelope, {"type": "hello", "track": self.track_bounds, "position": None,
                                   "fault": self.fault})
-            return
-        self._send(envelope, {"type": "hello", "track": self.track_bounds,
-                              "position": list(self.scanner.position)})
+        else:
+            self._send(envelope, {"type": "hello", "track": self.track_bounds,
+                                  "position": list(self.scanner.position)})
+        if retry:
+            self._try_reopen()
+
+    def _try_reopen(self) -> None:
+        started = time.monotonic()
+        try:
+            self.scanner, self.fault = self.reopen(), None
+        except RlsarError as exc:
+            self.fault = str(exc)
+        self._reopen_s = time.monotonic() - started
 
     def _during_scan(self, ident: list[bytes], lease: Lease) -> None:
         """Read what came while a scan runs: its server's renewals; anyone else is told it is busy."""
