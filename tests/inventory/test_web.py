@@ -135,6 +135,20 @@ def test_acknowledging_over_the_api_clears_the_move_and_changes_the_stamp(tmp_pa
         assert before["can_ack"] is True
         form = client.post("/api/ack", data={"epcs": "B2"})  # a form, as another site could send
         assert form.status_code == 415
+        sneaky = client.post("/api/ack", content=b'{"epcs": ["B2"]}',  # a simple request's type
+                             headers={"Content-Type": "text/plain; application/json"})
+        assert sneaky.status_code == 415
+        elsewhere = client.post("/api/ack", json={"epcs": ["B2"]},
+                                headers={"Origin": "http://evil.example:8000"})
+        assert elsewhere.status_code == 403 and "another site" in elsewhere.json()["error"]
+
+        def endless():  # chunked, no Content-Length: refused once it passes the limit
+            for _ in range(1000):
+                yield b" " * 65536
+
+        huge = client.post("/api/ack", content=endless(), headers={"Content-Type": "application/json"})
+        assert huge.status_code == 413
+        assert client.get("/api/moved").json() != []  # nothing above cleared the move
         for bad in ({"epcs": "B2"}, {"epcs": []}, {"epcs": [3]}, {"epcs": ["B2"], "store": 7}, [1]):
             answer = client.post("/api/ack", json=bad)
             assert answer.status_code == 400 and "error" in answer.json(), bad

@@ -96,6 +96,30 @@ API_PATHS = ("/api/sites", "/api/tags", "/api/tags/EPC", "/api/moved", "/api/run
 MAX_ACK_BODY = 64 * 1024  # [bytes] an acknowledgement is a few EPCs
 
 
+def _same_origin(request: Any) -> bool:
+    """A browser's ``Origin`` (when it sends one) names this server's own host and port."""
+    origin = request.headers.get("origin")
+    if origin is None:  # not a browser's cross-site request: curl, rlsar's own tests
+        return True
+    from urllib.parse import urlparse
+
+    return urlparse(origin).netloc.lower() == request.headers.get("host", "").lower()
+
+
+async def _bounded_body(request: Any, limit: int) -> bytes | None:
+    """The request's body, or ``None`` once it passes ``limit`` bytes (the rest is never read)."""
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > limit:
+        return None
+    parts, size = [], 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > limit:
+            return None
+        parts.append(chunk)
+    return b"".join(parts)
+
+
 def create_app(inventory: Inventory, *, token: str | None = None):
     """The web map's Starlette app over an open inventory (opened read-only: no acknowledging)."""
     optional_import("starlette", "the web map")
@@ -193,12 +217,19 @@ def create_app(inventory: Inventory, *, token: str | None = None):
             return JSONResponse({"error": "this map is served read-only (the inventory could not "
                                           "be opened for writing): acknowledge with rlsar inventory "
                                           "ack EPC"}, status_code=403)
-        if "application/json" not in request.headers.get("content-type", ""):
+        media = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        if media != "application/json":  # "text/plain; application/json" is a form another site may send
             return JSONResponse({"error": "POST /api/ack takes a JSON body "
                                           "(Content-Type: application/json)"}, status_code=415)
-        body = await request.body()
+        if not _same_origin(request):
+            return JSONResponse({"error": "POST /api/ack from another site's page is refused"},
+                                status_code=403)
+        body = await _bounded_body(request, MAX_ACK_BODY)
+        if body is None:
+            return JSONResponse({"error": f"POST /api/ack takes at most {MAX_ACK_BODY} bytes"},
+                                status_code=413)
         try:
-            data = json.loads(body) if len(body) <= MAX_ACK_BODY else None
+            data = json.loads(body)
         except ValueError:
             data = None
         epcs = data.get("epcs") if isinstance(data, dict) else None
