@@ -138,3 +138,19 @@ def test_replay_of_a_folder_cut_off_mid_write_keeps_every_complete_row(logs):
     reads = sum(t["reads"] for t in json.loads(out.read_text())["tags"])
     assert reads == complete_rows
 
+
+
+def test_feedback_in_millimetres_is_refused_naming_the_file_and_row(tmp_path, capsys):
+    from rlsar.cli import main
+    from rlsar.records import Feedback, write_feedback, write_reads
+    from tests.synthetic import path_log
+
+    log = path_log({"A1": (1.2, 0.8, 0.5)})
+    write_reads(log.reads, tmp_path / "m.csv")
+    fb = log.feedback
+    write_feedback(Feedback.from_columns(fb.t, fb.x * 1000, fb.y * 1000), tmp_path / "f.csv")
+    code = main(["localize", "-m", str(tmp_path / "m.csv"), "-f", str(tmp_path / "f.csv"),
+                 "--json", str(tmp_path / "out.json"), "--no-db"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and not (tmp_path / "out.json").exists()
+    assert f"{tmp_path / 'f.csv'}: row " in err[0] and "positions in mm instead of m" in err[0]

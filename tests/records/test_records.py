@@ -188,3 +188,12 @@ def test_json_written_to_a_pipe_goes_through_it_and_the_pipe_stays_a_pipe(tmp_pa
     assert got and '"steps": 3' in got[0]
     assert stat.S_ISFIFO(os.stat(fifo).st_mode)
     assert [p.name for p in tmp_path.iterdir()] == ["pipe"]  # no temporary file left beside it
+
+
+def test_a_frequency_in_mhz_is_refused_naming_the_row_and_the_unit(tmp_path):
+    path = tmp_path / "measurements.csv"
+    path.write_text("t,epc,rssi_dbm,phase_rad,frequency_hz\n0.0,A1,-50,1.0,915000000\n"
+                    "0.1,A1,-50,1.1,915\n")
+    with pytest.raises(InputDataError, match=r"row 2 .*frequency_hz 915.0 is outside UHF RFID's "
+                                             r"840–960 MHz \(in MHz\? write Hz, 915e6\)"):
+        read_reads(path)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+import numpy as np
 
 from rlsar.cli.common import SessionOutputs, cli, output_options, parse_targets
 from rlsar.config import load_settings
@@ -30,10 +31,27 @@ def localize(measurements: Path, feedback: Path, config_path: str,
     settings = load_settings(config_path, base="thesis")
     target_list = parse_targets(targets)
     log = ScanLog(read_feedback(feedback), read_reads(measurements))
+    check_feedback_on_track(log, settings, str(feedback))
     outputs = SessionOutputs(settings, None, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
                        no_db=no_db, command="localize", source=str(measurements),
                        cloud_path=cloud_path, camera=camera)
     _localize_offline(log, settings, target_list, outputs, json_out)
+
+
+FEEDBACK_SLACK_M = 1.0  # [m] feedback this far beyond the track bounds is a unit or frame error
+
+
+def check_feedback_on_track(log: ScanLog, settings, where: str) -> None:
+    """Refuse positions far beyond the track: millimetres for metres, or another track's frame."""
+    fb, track, slack = log.feedback, settings.track, FEEDBACK_SLACK_M
+    outside = np.flatnonzero((fb.x < track.x[0] - slack) | (fb.x > track.x[1] + slack)
+                             | (fb.y < track.y[0] - slack) | (fb.y > track.y[1] + slack))
+    if len(outside):
+        i = int(outside[0])
+        raise InputDataError(
+            f"{where}: row {i + 1}: the antenna at ({fb.x[i]:g}, {fb.y[i]:g}) m is more than "
+            f"{FEEDBACK_SLACK_M:g} m outside the track x {list(track.x)}, y {list(track.y)} of the "
+            f"configuration: positions in mm instead of m, or a configuration of another track")
 
 
 def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -> None:
@@ -87,6 +105,7 @@ def replay(directory: Path, config_path: str, targets: str | None, json_out: str
                    "complete row", err=True)
     scene = read_scene(directory / "scene.json") if (directory / "scene.json").exists() else None
     target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
+    check_feedback_on_track(log, settings, str(directory / "feedback"))
     outputs = SessionOutputs(settings, scene, twin_path=twin_path, twin_live=twin_live, db_path=db_path,
                        no_db=no_db, command="replay", source=str(directory),
                        cloud_path=cloud_path, camera=camera)

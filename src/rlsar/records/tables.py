@@ -23,6 +23,7 @@ from rlsar.records.files import atomic_path
 
 MAX_EPC_CHARS = 124  # [hex characters] an EPC has at most 496 bits
 READ_COLUMNS = ("t", "epc", "rssi_dbm", "phase_rad", "frequency_hz")
+UHF_RFID_HZ = (840e6, 960e6)  # [Hz] every UHF RFID band (China 840–845 MHz … Japan 916–921 MHz)
 FEEDBACK_COLUMNS = ("t", "x", "y")
 
 
@@ -193,6 +194,13 @@ def read_reads(path: str | Path, *, text: bytes | None = None) -> Reads:
     if len(bad):
         i = int(bad[0])
         raise InputDataError(f"{_where(path, i)}: frequency_hz {float(freq[i])!r} is not positive")
+    bad = np.flatnonzero((freq < UHF_RFID_HZ[0]) | (freq > UHF_RFID_HZ[1]))
+    if len(bad):
+        i, value = int(bad[0]), float(freq[bad[0]])
+        unit = " (in MHz? write Hz, 915e6)" if 840 <= value <= 960 else \
+            " (in kHz? write Hz, 915e6)" if 840e3 <= value <= 960e3 else ""
+        raise InputDataError(f"{_where(path, i)}: frequency_hz {value!r} is outside UHF RFID's "
+                             f"840–960 MHz{unit}")
     antenna = cols.get("antenna")
     if antenna is not None:
         frac = np.flatnonzero(antenna != np.round(antenna))
