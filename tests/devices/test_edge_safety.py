@@ -176,8 +176,10 @@ def test_a_paused_edge_does_not_fly_on_when_it_wakes(files, board):
         _stop(edge)
 
 
-@pytest.mark.slow  # a scan stopped by its service manager, per board
-def test_a_stopped_edge_holds_the_track_before_it_exits(files, board):
+@pytest.mark.slow  # a scan stopped by its service manager
+def test_a_stopped_edge_holds_the_track_before_it_exits(files):
+    """On the emulator: the firmware's side of the hold is the lease tests' own."""
+    board = Emulated()
     port = _port()
     edge = _edge(files, board, port)
     run = _run(files, port)
@@ -195,6 +197,7 @@ def test_a_stopped_edge_holds_the_track_before_it_exits(files, board):
     finally:
         _stop(run)
         _stop(edge)
+        board.power_off()
 
 
 def test_old_renewals_read_after_a_pause_do_not_renew_the_lease():
