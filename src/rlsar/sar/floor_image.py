@@ -52,7 +52,7 @@ def holograms_floor_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, off
     """The hologram kernel of :mod:`rlsar.sar.hologram` with the floor image in each term."""
     n_groups = offsets.shape[0] - 1
     n_vox = vx.shape[0]
-    out = np.empty((n_groups, n_vox), dtype=np.complex128)
+    out = np.empty((n_groups, n_vox), dtype=np.complex64)  # single precision, as summed
     n_blocks = (n_vox + _VOXEL_BLOCK - 1) // _VOXEL_BLOCK
     inv_2m = _F(0.5) / _F(multiple)
     two_floor = _F(2.0) * floor_z

@@ -127,14 +127,14 @@ def holograms_reference(points: np.ndarray, groups: CoherentGroups,
 
 def holograms_fast(points: np.ndarray, groups: CoherentGroups,
                    floor: FloorImage | None = None) -> np.ndarray:
-    """The sums of eq. 3.8, compiled with numba in single precision (complex128 out).
+    """The sums of eq. 3.8, compiled with numba in single precision (complex64 out).
 
     Equal to the reference to about 1e-5 of the group's read count: the phase of
     each term is off by about 1e-5 rad, against 0.087 rad of reader noise.
     With a ``floor``, the steering phase includes the floor image (:class:`FloorImage`).
     """
     if groups.n_groups == 0:
-        return np.zeros((0, points.shape[0]), dtype=np.complex128)
+        return np.zeros((0, points.shape[0]), dtype=np.complex64)
     f32 = np.float32
     args = (
         *(np.ascontiguousarray(points[:, i], dtype=f32) for i in range(3)),
@@ -281,7 +281,7 @@ def floor_kernel(kernel, settings):
 def _holograms_numba(vx, vy, vz, px, py, pz, phase, wavenumber, weight, offsets):  # pragma: no cover - jitted
     n_groups = offsets.shape[0] - 1
     n_vox = vx.shape[0]
-    out = np.empty((n_groups, n_vox), dtype=np.complex128)
+    out = np.empty((n_groups, n_vox), dtype=np.complex64)  # the sums are single precision
     n_blocks = (n_vox + _VOXEL_BLOCK - 1) // _VOXEL_BLOCK
     for blk in numba.prange(n_blocks):
         v0 = blk * _VOXEL_BLOCK

@@ -11,8 +11,8 @@ keeps their complex sum S (eq. 3.8) and read count, and when new reads extend
 one, its old weighted hologram is taken out of P_m and the new one put in,
 so the result equals clustering the whole session at once. Memory per tag is
 one float64 hologram (8 B × voxels) plus, per open cluster, its complex sum
-(16 B × voxels; its share of P_m is recomputed from it), plus 24 B per used
-read for the DoP.
+(8 B × voxels, single precision as the kernel sums it; its share of P_m is
+recomputed from it), plus 24 B per used read for the DoP.
 """
 
 from __future__ import annotations
@@ -48,7 +48,10 @@ from rlsar.sar.preprocess import prepare
 from rlsar.sar.refine import Refined, Refiner
 
 BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
-_NO_SUM = np.zeros(0, dtype=np.complex128)  # no new reads to add to a cluster's sum (never read)
+# S of eq. 3.8 is kept as the fast kernel sums it: single precision (about 1e-5 rad of phase per
+# term against 0.087 rad of reader noise), half the bytes of complex128
+SUM_DTYPE = np.complex64
+_NO_SUM = np.zeros(0, dtype=SUM_DTYPE)  # no new reads to add to a cluster's sum (never read)
 
 
 @dataclass
@@ -180,13 +183,13 @@ class Localizer:
         Groups go through the kernel in batches whose complex sums stay under
         ``BATCH_BYTES``, so a fine grid does not need (groups × voxels) memory at once.
         """
-        per_group = 16 * self.grid.size
+        per_group = np.dtype(SUM_DTYPE).itemsize * self.grid.size
         batch = max(1, BATCH_BYTES // per_group)
         for g0 in range(0, groups.n_groups, batch):
             self._add_batch(state, groups.subset(g0, min(groups.n_groups, g0 + batch)))
 
     def _add_batch(self, state: _TagState, groups: CoherentGroups) -> None:
-        sums = self._kernel(self.points, bin_reads(groups, self._bin_m))
+        sums = np.asarray(self._kernel(self.points, bin_reads(groups, self._bin_m)), dtype=SUM_DTYPE)
         minimum = self.settings.sar.min_cluster_reads
         refine = self.settings.sar.refine
         offsets = groups.offsets.tolist()

@@ -111,7 +111,8 @@ class Refiner:
             if behind:
                 new = CoherentGroups.from_row_ranges(
                     [c.parts[c.fine.get(key, (None, 0))[1]:] for c in behind])
-                sums = self._kernel(fine, bin_reads(new, self._bin_m))
+                sums = np.asarray(self._kernel(fine, bin_reads(new, self._bin_m)),
+                                  dtype=np.complex64)  # single precision, as the kernel sums
                 for c, add in zip(behind, sums, strict=True):
                     old = c.fine.get(key)
                     c.fine[key] = (add if old is None else old[0] + add, len(c.parts))
