@@ -176,3 +176,20 @@ def test_refining_several_candidates_finds_the_lobe_the_coarse_argmax_misses():
     held = [e for e in estimates if np.all(errors[e.epc] <= np.array(e.region) / 2)]
     assert len(held) >= 13
     assert np.median([e.region[0] for e in estimates]) < 0.15
+
+
+@pytest.mark.parametrize("combine", ["channels", "coherent"])
+def test_a_refinement_past_its_cache_gives_the_same_estimates_and_keeps_less(combine):
+    truth = {"A": (1.23, 0.86, 0.6), "B": (2.04, 1.37, 1.0), "C": (0.61, 1.52, 0.2)}
+    log = path_log(truth, distance_noise_m=0.015, frequency_hz=FCC_CHANNELS_HZ[:6])
+    settings = Settings().replace("sar", refine=True, refine_candidates=4, combine=combine)
+    parts = _split(log, log.feedback.t[0] + 150.0)
+    kept, summed = Localizer(settings), Localizer(settings.replace("sar", refine_cache_mb=0.0))
+    for part in parts:  # the second scan adds reads to the kept sums, or sums them all again
+        a, b = kept.update(part), summed.update(part)
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_allclose(x.position, y.position, atol=1e-9)
+            np.testing.assert_allclose(x.region, y.region, atol=1e-9)
+            assert (x.converged, x.combine) == (y.converged, y.combine)
+    assert summed._fine_bytes == 0 < kept._fine_bytes
+    assert summed.nbytes() + kept._fine_bytes == kept.nbytes()

@@ -132,6 +132,9 @@ class SarConfig:
     region_axis_factors: tuple[float, ...] = (1.0, 1.0, 1.0)  # σ's factor along x, y, z (three)
     region_margin_m: tuple[float, ...] = (0.0, 0.0, 0.0)  # [m] added to the region's half-sizes x, y, z
     region_source: str = "simulation"  # where the spread was fitted; calibrate site writes "site: …"
+    # [MiB] the refinement's fine-grid sums kept between scans, over all tags; past it a tag's
+    # are summed again from its kept reads at each estimate (slower, the same estimate)
+    refine_cache_mb: float = 256.0
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -182,6 +185,8 @@ class SarConfig:
             raise ConfigError(f"sar.region_margin_m: three margins [x, y, z] of 0–5 m, got "
                               f"{list(self.region_margin_m)}")
         _positive("sar.max_memory_mb", self.max_memory_mb)
+        if not (math.isfinite(self.refine_cache_mb) and self.refine_cache_mb >= 0):
+            raise ConfigError(f"sar.refine_cache_mb: a size of 0 MiB or more, got {self.refine_cache_mb}")
         if not 0 <= self.floor_reflection <= 0.7:
             raise ConfigError(f"sar.floor_reflection: must be in [0, 0.7], got {self.floor_reflection}")
 

@@ -12,7 +12,9 @@ one, its old weighted hologram is taken out of P_m and the new one put in,
 so the result equals clustering the whole session at once. Memory per tag is
 one float64 hologram (8 B × voxels) plus, per open cluster, its complex sum
 (8 B × voxels, single precision as the kernel sums it; its share of P_m is
-recomputed from it), plus 24 B per used read for the DoP.
+recomputed from it), plus 24 B per used read for the DoP. The refinement's
+fine-grid sums are a cache within ``[sar] refine_cache_mb``: past it, a tag's
+are summed again from its kept reads.
 """
 
 from __future__ import annotations
@@ -117,6 +119,10 @@ class _TagState:
             open={} if detached else {k: twin(c) for k, c in self.open.items()},
             refine_clusters=[twin(c) for c in self.refine_clusters])
 
+    def fine_bytes(self) -> int:
+        """Bytes of the refinement's fine-grid sums its clusters keep (``[sar] refine_cache_mb``)."""
+        return sum(f.nbytes for c in self.refine_clusters for f, _ in c.fine.values())
+
     def antenna_xyz(self) -> np.ndarray:
         if len(self.antenna_parts) > 1:
             self.antenna_parts = [np.concatenate(self.antenna_parts)]
@@ -147,6 +153,7 @@ class Localizer:
         self._phasors_changed = False  # a tag's channel sums changed since the last fit
         self._table_ports: set[int] = set()  # antenna ports the given table was made for
         self._table_version = 0
+        self._fine_bytes = 0  # the refinement's kept fine-grid sums, over all tags
         for epc in targets or ():
             self._state(epc)
 
@@ -268,6 +275,7 @@ class Localizer:
     def freeze(self, epc: str) -> None:
         """Stop updating a tag (it is localized): its estimate stays as it is, at no further cost."""
         state = self._state(epc)
+        self._fine_bytes -= state.fine_bytes()
         state.frozen = True
         state.open.clear()
         state.refine_clusters.clear()
@@ -385,7 +393,13 @@ class Localizer:
         is kept (``state.phasors``) for the offset fit.
         """
         keep = rotation is None and self.settings.sar.combine == "coherent"
+        before = state.fine_bytes()
         refined = self._refiner.refine(state.refine_clusters, centres, rotation, keep)
+        self._fine_bytes += state.fine_bytes() - before
+        if self._fine_bytes > self.settings.sar.refine_cache_mb * 2**20:
+            self._fine_bytes -= state.fine_bytes()  # over the budget: summed again next time
+            for c in state.refine_clusters:
+                c.fine.clear()
         if refined.phasors is not None:
             state.phasors = refined.phasors
             self._phasors_changed = True
