@@ -134,7 +134,10 @@ class SarConfig:
     region_source: str = "simulation"  # where the spread was fitted; calibrate site writes "site: …"
     # [MiB] the refinement's fine-grid sums kept between scans, over all tags; past it a tag's
     # are summed again from its kept reads at each estimate (slower, the same estimate)
-    refine_cache_mb: float = 256.0
+    refine_cache_mb: float = 128.0
+    # [m] the farthest a tag is heard from, horizontally: each tag's hologram covers only the
+    # grid within it of its first scan's reads (its read zone); inf: the whole region
+    read_range_m: float = math.inf
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -187,6 +190,9 @@ class SarConfig:
         _positive("sar.max_memory_mb", self.max_memory_mb)
         if not (math.isfinite(self.refine_cache_mb) and self.refine_cache_mb >= 0):
             raise ConfigError(f"sar.refine_cache_mb: a size of 0 MiB or more, got {self.refine_cache_mb}")
+        if not self.read_range_m > 0:
+            raise ConfigError(f"sar.read_range_m: a distance above 0 m (inf: no limit), got "
+                              f"{self.read_range_m}")
         if not 0 <= self.floor_reflection <= 0.7:
             raise ConfigError(f"sar.floor_reflection: must be in [0, 0.7], got {self.floor_reflection}")
 

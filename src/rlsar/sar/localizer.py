@@ -20,10 +20,8 @@ are summed again from its kept reads.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,7 +35,7 @@ from rlsar.sar.confidence import (
     voxel_box,
 )
 from rlsar.sar.estimate import TagEstimate
-from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey, RowRange
+from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey
 from rlsar.sar.hologram import (
     KERNELS,
     VoxelGrid,
@@ -48,85 +46,13 @@ from rlsar.sar.hologram import (
 from rlsar.sar.offsets import ChannelKey, OffsetTable, fit_offsets, given_offsets
 from rlsar.sar.preprocess import prepare
 from rlsar.sar.refine import Refined, Refiner
+from rlsar.sar.tag_state import ClusterState, TagState, read_zone
 
-BATCH_BYTES = 64 * 2**20  # [B] complex group sums held at once
+BATCH_BYTES = 32 * 2**20  # [B] complex group sums held at once
 # S of eq. 3.8 is kept as the fast kernel sums it: single precision (about 1e-5 rad of phase per
 # term against 0.087 rad of reader noise), half the bytes of complex128
 SUM_DTYPE = np.complex64
 _NO_SUM = np.zeros(0, dtype=SUM_DTYPE)  # no new reads to add to a cluster's sum (never read)
-
-
-@dataclass
-class _Cluster:
-    """A cluster that may still grow: its complex sum, read count and share of P_m."""
-
-    total: np.ndarray | None  # S of eq. 3.8, complex (M,); None once closed
-    n: int
-    pending: list[np.ndarray] = field(default_factory=list)  # antenna rows not yet counted
-    parts: list[RowRange] = field(default_factory=list)  # its reads, kept for refinement
-    weight: float = 0.0  # w of eq. 3.9 (its maximum), while counted
-    scale: float = 0.0  # w / n at the last count: the cluster adds scale·|S| to P_m
-    counted: bool = False  # it has reached the minimum read count and is in P_m
-    # S of eq. 3.8 on the refinement grid around each candidate peak, and over how many parts
-    fine: dict[tuple[float, ...], tuple[np.ndarray, int]] = field(default_factory=dict)
-    key: GroupKey | None = None  # (EPC, antenna, channel) of its reads
-
-    def close(self) -> None:
-        """No read can extend it any more: keep only what the refinement needs.
-
-        A hopping reader leaves hundreds of closed clusters per tag; their
-        voxel-sized sums were most of a realistic session's memory. Its share
-        of P_m stays as it was last counted.
-        """
-        self.total = None
-        self.pending = []
-
-
-@dataclass
-class _TagState:
-    hologram: np.ndarray
-    reads: int = 0
-    antenna_parts: list[np.ndarray] = field(default_factory=list)
-    open: dict[GroupKey, _Cluster] = field(default_factory=dict)
-    refine_clusters: list[_Cluster] = field(default_factory=list)
-    estimate: TagEstimate | None = None  # on this tag's reads alone (clusters or channels)
-    candidates: list[np.ndarray] = field(default_factory=list)  # the voxels refined last
-    phasors: dict[ChannelKey, complex] = field(default_factory=dict)  # Z_mc at the estimate
-    coherent: tuple[int, TagEstimate] | None = None  # (offset table version, estimate)
-    frozen: bool = False
-
-    def result(self) -> TagEstimate | None:
-        """The estimate the localizer reports: the coherent one where there is one."""
-        return self.coherent[1] if self.coherent is not None else self.estimate
-
-    def fork(self, detached: bool = False) -> _TagState:
-        """A copy that later updates of either leave the other untouched (see :meth:`Localizer.fork`)."""
-        if self.frozen:  # nothing of a frozen tag changes again
-            return self
-        clusters: dict[int, _Cluster] = {}
-
-        def twin(c: _Cluster) -> _Cluster:
-            new = clusters.get(id(c))
-            if new is None:  # the sum grows in place; the rest is replaced, never changed
-                total = None if c.total is None or detached else c.total.copy()
-                new = dataclasses.replace(c, total=total, pending=[] if detached else list(c.pending),
-                                          parts=list(c.parts), fine=dict(c.fine))
-                clusters[id(c)] = new
-            return new
-
-        return dataclasses.replace(
-            self, hologram=self.hologram.copy(), antenna_parts=list(self.antenna_parts),
-            open={} if detached else {k: twin(c) for k, c in self.open.items()},
-            refine_clusters=[twin(c) for c in self.refine_clusters])
-
-    def fine_bytes(self) -> int:
-        """Bytes of the refinement's fine-grid sums its clusters keep (``[sar] refine_cache_mb``)."""
-        return sum(f.nbytes for c in self.refine_clusters for f, _ in c.fine.values())
-
-    def antenna_xyz(self) -> np.ndarray:
-        if len(self.antenna_parts) > 1:
-            self.antenna_parts = [np.concatenate(self.antenna_parts)]
-        return self.antenna_parts[0] if self.antenna_parts else np.zeros((0, 3))
 
 
 class Localizer:
@@ -140,12 +66,11 @@ class Localizer:
     def __init__(self, settings: Settings, targets: Iterable[str] | None = None) -> None:
         self.settings = settings
         self.grid = VoxelGrid.from_settings(settings.region, settings.grid)
-        self.points = self.grid.points()
         self._kernel = floor_kernel(KERNELS[settings.sar.kernel], settings)
         self._bin_m = settings.sar.bin_wavelengths * SPEED_OF_LIGHT / settings.radio.frequency_hz
-        self._refiner = Refiner(settings, self.grid, self._kernel, self._bin_m)
+        self._refiner = Refiner(settings, self._kernel, self._bin_m)
         self._fixed_targets = targets is not None
-        self._tags: dict[str, _TagState] = {}
+        self._tags: dict[str, TagState] = {}
         self._tails: dict[GroupKey, ClusterTail] = {}
         self.unplaced_reads = 0
         self._plain_mode = "channels" if settings.sar.combine == "coherent" else settings.sar.combine
@@ -157,10 +82,10 @@ class Localizer:
         for epc in targets or ():
             self._state(epc)
 
-    def _state(self, epc: str) -> _TagState:
+    def _state(self, epc: str) -> TagState:
         state = self._tags.get(epc)
         if state is None:
-            state = _TagState(np.zeros(self.grid.size))
+            state = TagState(np.zeros(0))  # its zone and hologram come with its first reads
             self._tags[epc] = state
         return state
 
@@ -184,24 +109,28 @@ class Localizer:
         self._close_far_clusters(log)
         return self.estimates()
 
-    def _add_groups(self, state: _TagState, groups: CoherentGroups) -> None:
+    def _add_groups(self, state: TagState, groups: CoherentGroups) -> None:
         """Fold new groups into their clusters and the global hologram (eq. 3.9).
 
         Groups go through the kernel in batches whose complex sums stay under
         ``BATCH_BYTES``, so a fine grid does not need (groups × voxels) memory at once.
         """
-        per_group = np.dtype(SUM_DTYPE).itemsize * self.grid.size
+        if state.zone is None:
+            state.zone = read_zone(self.grid, groups.positions, self.settings.sar.read_range_m)
+            state.hologram = np.zeros(state.zone.grid.size)
+        per_group = np.dtype(SUM_DTYPE).itemsize * state.zone.grid.size
         batch = max(1, BATCH_BYTES // per_group)
+        points = state.zone.grid.points()
         for g0 in range(0, groups.n_groups, batch):
-            self._add_batch(state, groups.subset(g0, min(groups.n_groups, g0 + batch)))
+            self._add_batch(state, groups.subset(g0, min(groups.n_groups, g0 + batch)), points)
 
-    def _add_batch(self, state: _TagState, groups: CoherentGroups) -> None:
-        sums = np.asarray(self._kernel(self.points, bin_reads(groups, self._bin_m)), dtype=SUM_DTYPE)
+    def _add_batch(self, state: TagState, groups: CoherentGroups, points: np.ndarray) -> None:
+        sums = np.asarray(self._kernel(points, bin_reads(groups, self._bin_m)), dtype=SUM_DTYPE)
         minimum = self.settings.sar.min_cluster_reads
         refine = self.settings.sar.refine
         offsets = groups.offsets.tolist()
         continues = groups.continues.tolist()
-        ended: list[_Cluster] = []
+        ended: list[ClusterState] = []
         for g, key in enumerate(groups.keys):
             a, b = offsets[g], offsets[g + 1]
             cluster = state.open.get(key) if continues[g] else None
@@ -209,7 +138,7 @@ class Localizer:
                 previous = state.open.get(key)
                 if previous is not None:  # this key's open cluster ends where the new one starts
                     ended.append(previous)
-                cluster = _Cluster(sums[g].copy(), b - a, [groups.positions[a:b]], key=key)
+                cluster = ClusterState(sums[g].copy(), b - a, [groups.positions[a:b]], key=key)
                 state.open[key] = cluster
                 if refine:
                     state.refine_clusters.append(cluster)
@@ -231,7 +160,7 @@ class Localizer:
             c.close()
 
     @staticmethod
-    def _count(state: _TagState, c: _Cluster, new_sum: np.ndarray | None) -> None:
+    def _count(state: TagState, c: ClusterState, new_sum: np.ndarray | None) -> None:
         """Put a cluster at or above the minimum read count into P_m, or update it (eq. 3.8-3.9).
 
         ``new_sum`` holds the new reads' S when they have not been added to
@@ -341,39 +270,43 @@ class Localizer:
 
     def hologram(self, epc: str) -> np.ndarray:
         """The global hologram P_m of a tag (eq. 3.9), shaped like the grid."""
-        return self._tags[epc].hologram.reshape(self.grid.shape)
+        state = self._tags[epc]
+        whole = np.zeros(self.grid.shape)  # zero outside the tag's read zone
+        if state.zone is not None:
+            whole[state.zone.zone] = state.hologram.reshape(state.zone.grid.shape)
+        return whole
 
     def antenna_positions(self, epc: str) -> np.ndarray:
         """Antenna positions of the reads a tag's hologram used, shape (k, 3) [m]."""
         return self._tags[epc].antenna_xyz()
 
-    def _estimate(self, epc: str, state: _TagState) -> TagEstimate:
+    def _estimate(self, epc: str, state: TagState) -> TagEstimate:
         if state.estimate is not None:
             return state.estimate
         if state.antenna_xyz().shape[0] == 0:
             inf3 = (np.inf, np.inf, np.inf)
             est = TagEstimate(epc, None, inf3, np.inf, False, state.reads, 0, inf3, self._plain_mode)
         else:
-            peak = int(np.argmax(state.hologram))  # eq. 3.10
-            refined = Refined(self.grid.point(peak), None)
+            peak = state.zone.peak(state.hologram)  # eq. 3.10
+            refined = Refined(state.zone.grid.point(peak), None)
             if self.settings.sar.refine:
-                state.candidates = self._refiner.candidates(state.hologram, peak)
+                state.candidates = self._refiner.candidates(state.hologram, state.zone, peak)
                 refined = self._refine(state, state.candidates)
             est = self._finish(epc, state, refined, self._plain_mode)
         state.estimate = est
         return est
 
-    def _finish(self, epc: str, state: _TagState, refined: Refined, mode: str) -> TagEstimate:
+    def _finish(self, epc: str, state: TagState, refined: Refined, mode: str) -> TagEstimate:
         """The estimate at the (refined) peak: interval, region, DoP and eq. 3.13 (thesis §3.2.4)."""
         position, lobes = refined.position, refined.lobes
         sar = self.settings.sar
         antenna = state.antenna_xyz()
-        interval = confidence_interval(state.hologram, self.grid, sar.interval_ratio)
+        interval = confidence_interval(state.hologram, state.zone.grid, sar.interval_ratio)
         g = self.settings.grid
         if sar.region_box == "lobes" and lobes is not None:
             half_box = lobes
         else:
-            half_box = voxel_box(state.hologram, self.grid, sar.region_ratio, position,
+            half_box = voxel_box(state.hologram, state.zone.grid, sar.region_ratio, position,
                                  (g.dx, g.dy, g.dz))
         region = region_sizes(half_box, sar, refined.coherence)
         dop = dilution_of_precision(antenna, position)
@@ -385,7 +318,7 @@ class Localizer:
             int(antenna.shape[0]), region, mode, refined.coherence,
         )
 
-    def _refine(self, state: _TagState, centres: list[np.ndarray],
+    def _refine(self, state: TagState, centres: list[np.ndarray],
                 rotation: Mapping[ChannelKey, complex] | None = None) -> Refined:
         """The refined peak and lobe box of a tag (:meth:`rlsar.sar.refine.Refiner.refine`).
 

@@ -17,8 +17,9 @@ import numpy as np
 
 from rlsar.config import Settings
 from rlsar.sar.groups import CoherentGroups, GroupKey, RowRange
-from rlsar.sar.hologram import VoxelGrid, add_likelihood, bin_reads
+from rlsar.sar.hologram import add_likelihood, bin_reads
 from rlsar.sar.offsets import ChannelKey
+from rlsar.sar.tag_state import ReadZone
 
 Box = tuple[float, float, float]
 
@@ -53,30 +54,33 @@ class Refined:
 
 
 class Refiner:
-    """The refinement of one localizer: its grid, kernel and bin size."""
+    """The refinement of one localizer: its kernel and bin size."""
 
-    def __init__(self, settings: Settings, grid: VoxelGrid,
+    def __init__(self, settings: Settings,
                  kernel: Callable[[np.ndarray, CoherentGroups], np.ndarray], bin_m: float) -> None:
         self.settings = settings
-        self.grid = grid
         self._kernel = kernel
         self._bin_m = bin_m
 
-    def candidates(self, hologram: np.ndarray, peak: int) -> list[np.ndarray]:
+    def candidates(self, hologram: np.ndarray, zone: ReadZone, peak: int) -> list[np.ndarray]:
         """Voxel centres to refine: the argmax, then the next highest local maxima of P_m.
 
         ``[sar] refine_candidates`` of them. A long coherent sum (a channel's
         reads over the session) has a main lobe a few centimetres wide, which the
         coarse grid samples wherever its voxel centres happen to fall: a wrong
         lobe's voxel can then outscore the true one's, and only the finer grid tells them apart.
+        The voxels of the zone's cut edge are never candidates (:class:`ReadZone`).
         """
+        grid = zone.grid
         count = self.settings.sar.refine_candidates
         if count <= 1:
-            return [self.grid.point(peak)]
-        maxima = local_maxima(hologram.reshape(self.grid.shape))
+            return [grid.point(peak)]
+        maxima = local_maxima(hologram.reshape(grid.shape))
+        if zone.edge is not None:  # inside the zone a voxel has its whole-grid neighbours
+            maxima = maxima[~zone.edge[maxima]]
         order = maxima[np.argsort(hologram[maxima])[::-1]]
         chosen = [peak] + [int(v) for v in order if v != peak][:count - 1]
-        return [self.grid.point(v) for v in chosen]
+        return [grid.point(v) for v in chosen]
 
     def refine(self, clusters: Sequence[Cluster], centres: list[np.ndarray],
                rotation: Mapping[ChannelKey, complex] | None = None,
