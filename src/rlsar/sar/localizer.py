@@ -138,7 +138,11 @@ class Localizer:
                 previous = state.open.get(key)
                 if previous is not None:  # this key's open cluster ends where the new one starts
                     ended.append(previous)
-                cluster = ClusterState(sums[g].copy(), b - a, [groups.positions[a:b]], key=key)
+                # below the minimum a cluster keeps its reads, not a voxel-sized sum: a store's
+                # tags hear most channels a few times only
+                total = sums[g].copy() if b - a >= minimum else None
+                cluster = ClusterState(total, b - a, [groups.positions[a:b]], key=key)
+                cluster.parts.append((groups, a, b))
                 state.open[key] = cluster
                 if refine:
                     state.refine_clusters.append(cluster)
@@ -147,15 +151,17 @@ class Localizer:
             else:
                 cluster.n += b - a
                 cluster.pending.append(groups.positions[a:b])
+                cluster.parts.append((groups, a, b))
                 if cluster.counted:
                     self._count(state, cluster, sums[g])
-                else:
-                    assert cluster.total is not None
-                    cluster.total += sums[g]
-                    if cluster.n >= minimum:
-                        self._count(state, cluster, None)
-            if refine:
-                cluster.parts.append((groups, a, b))
+                elif cluster.n >= minimum:  # its sum, part by part as the scans binned them
+                    runs = [[part] for part in cluster.parts]
+                    cluster.total = np.asarray(self._kernel(
+                        points, bin_reads(CoherentGroups.from_row_ranges(runs), self._bin_m)),
+                        dtype=SUM_DTYPE).sum(axis=0)
+                    self._count(state, cluster, None)
+            if cluster.counted and not refine:
+                cluster.parts = []  # only the refinement reads them again
         for c in ended:  # after counting: a cluster may end in the batch that counted it
             c.close()
 

@@ -83,7 +83,8 @@ class ClusterState:
     total: np.ndarray | None  # S of eq. 3.8, complex (M,); None once closed
     n: int
     pending: list[np.ndarray] = field(default_factory=list)  # antenna rows not yet counted
-    parts: list[RowRange] = field(default_factory=list)  # its reads, kept for refinement
+    parts: list[RowRange] = field(default_factory=list)  # its reads: for refinement, or its sum
+    # once it reaches the minimum read count (below it, ``total`` is None)
     weight: float = 0.0  # w of eq. 3.9 (its maximum), while counted
     scale: float = 0.0  # w / n at the last count: the cluster adds scale·|S| to P_m
     counted: bool = False  # it has reached the minimum read count and is in P_m
@@ -100,6 +101,8 @@ class ClusterState:
         """
         self.total = None
         self.pending = []
+        if not self.counted:
+            self.parts = []  # it never reached the minimum: nothing reads them
 
 
 @dataclass
