@@ -154,3 +154,13 @@ def test_imitation_through_ray_gives_the_local_data_and_policy(ray_head, tmp_pat
                                       np.load(tmp_path / "ray" / "imitation.npz")[key])
     a, b = (PPO.load(p, device="cpu").policy.state_dict() for p in (local, remote))
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.slow  # a Ray head takes seconds to start
+def test_simulate_fanned_out_over_ray_actors_gives_the_one_process_episode(ray_head, tmp_path):
+    args = ["simulate", "--scene", "store", "--planner", "greedy", "--max-steps", "2",
+            "--config", "realistic", "--no-db", "--quiet"]
+    assert main([*args, "--json", str(tmp_path / "one.json")]) == 0
+    assert main([*args, "--fan-out", "2", "--ray", ray_head, "--json", str(tmp_path / "ray.json")]) == 0
+    one, ray = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("one", "ray"))
+    assert one["tags"] == ray["tags"] and one["total_distance_m"] == ray["total_distance_m"]

@@ -96,6 +96,8 @@ class Session:
         max_steps: planner steps allowed after τ_init.
         listeners: called with every :class:`StepEvent`.
         keep_events: keep each event (with its log) in the result.
+        localizer: the localizer to use, made for ``targets`` (a fanned-out one:
+            :class:`rlsar.fanout.FannedLocalizer`); default: one of its own.
     """
 
     def __init__(
@@ -107,12 +109,14 @@ class Session:
         max_steps: int = DEFAULT_MAX_STEPS,
         listeners: Sequence[Listener] = (),
         keep_events: bool = True,
+        localizer: Localizer | None = None,
     ) -> None:
         if max_steps < 0:
             raise RlsarError(f"max_steps must not be negative, got {max_steps}")
         self.scanner = scanner
         self.settings = settings
-        self.localizer = Localizer(settings, list(targets) if targets is not None else None)
+        self.localizer = localizer if localizer is not None else Localizer(
+            settings, list(targets) if targets is not None else None)
         self.max_steps = max_steps
         self.listeners = list(listeners)
         self.keep_events = keep_events

@@ -51,15 +51,7 @@ def ray_map(fn: Callable[[Any], T], jobs: Sequence[Any], address: str, *,
     Raises:
         RlsarError: Ray is not installed, or no cluster answers at ``address``.
     """
-    ray = optional_import("ray", "--ray")
-    _probe(address)
-    if ray.is_initialized():  # one cluster per call: the address given, not a previous one
-        ray.shutdown()
-    try:
-        ray.init(address=address, log_to_driver=False, logging_level="WARNING",
-                 runtime_env={"env_vars": dict(ONE_THREAD)})
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise RlsarError(f"--ray {address}: no Ray cluster there ({str(exc).splitlines()[0]})") from None
+    ray = ray_session(address)
     try:
         task = ray.remote(num_cpus=num_cpus)(fn)
         refs = [task.remote(job) for job in jobs]
@@ -108,10 +100,28 @@ def parallel_map(fn: Callable[[Any], T], jobs: Sequence[Any], *, workers: int | 
     return results
 
 
+def ray_session(address: str):
+    """Ray, connected to the cluster at ``address``, its tasks and actors on one thread each.
+
+    Raises:
+        RlsarError: Ray is not installed, or no cluster answers at ``address``.
+    """
+    ray = optional_import("ray", "--ray")
+    probe_ray(address)
+    if ray.is_initialized():  # one cluster per call: the address given, not a previous one
+        ray.shutdown()
+    try:
+        ray.init(address=address, log_to_driver=False, logging_level="WARNING",
+                 runtime_env={"env_vars": dict(ONE_THREAD)})
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise RlsarError(f"--ray {address}: no Ray cluster there ({str(exc).splitlines()[0]})") from None
+    return ray
+
+
 RAY_PROBE_S = 5.0  # [s] a HOST:PORT that does not accept a connection within this is no cluster
 
 
-def _probe(address: str) -> None:
+def probe_ray(address: str) -> None:
     """Fail fast on a ``HOST:PORT`` nobody listens on (``ray.init`` may retry for minutes)."""
     import socket
 

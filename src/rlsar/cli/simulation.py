@@ -27,11 +27,16 @@ from rlsar.records import write_json
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @click.option("--quiet", is_flag=True, help="no progress lines")
+@click.option("--fan-out", "fan_out", default=1, show_default=True, type=click.IntRange(min=1),
+              help="worker processes (or Ray actors) that share the tags' localization; "
+                   "the same result, for store-sized scenes")
+@click.option("--ray", "ray_address", help="run the --fan-out workers as actors on a Ray "
+                                           "cluster: auto, or HOST:PORT (extra: ray)")
 @output_options
 def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: Path | None,
-             config_path: str, json_out: str, quiet: bool, twin_path: Path | None,
-             twin_live: bool, cloud_path: Path | None, camera: bool, no_db: bool,
-             db_path: str | None) -> None:
+             config_path: str, json_out: str, quiet: bool, fan_out: int, ray_address: str | None,
+             twin_path: Path | None, twin_live: bool, cloud_path: Path | None, camera: bool,
+             no_db: bool, db_path: str | None) -> None:
     """One closed-loop localization episode in the simulator (thesis §4.2)."""
     from rlsar.experiments.episode import run_episode
     from rlsar.planning.registry import make_planner
@@ -47,7 +52,8 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
                        source=str(scene_path), cloud_path=cloud_path, camera=camera)
     listeners = ([] if quiet else [echo_progress]) + outputs.listeners
     episode = run_episode(scene, settings, planner, seed, max_steps=max_steps,
-                          listeners=listeners, record=record)
+                          listeners=listeners, record=record, fan_out=fan_out,
+                          ray_address=ray_address)
     moved = outputs.finish(episode.result.estimates, episode.result.distance_m,
                            episode.result.all_converged)
     if moved and not quiet:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -80,21 +81,33 @@ def run_episode(
     keep_events: bool = True,
     record: str | Path | None = None,
     session_hook: Callable[[Session], None] | None = None,
+    fan_out: int = 1,
+    ray_address: str | None = None,
 ) -> Episode:
     """Simulate one session: τ_init, then planner steps (``rlsar simulate``).
 
     The seed fixes everything random (the reader, the planner); one seed gives
-    the same episode, bit for bit.
+    the same episode, bit for bit. ``fan_out`` workers (here, or actors on the
+    Ray cluster at ``ray_address``) share the tags' localization, with the
+    same result (:mod:`rlsar.fanout`).
     """
     settings = settings_for_scene(settings, scene)
     planner = make_planner(planner_name)
     scanner_seed, planner_seed = np.random.SeedSequence(seed).spawn(2)
     scanner = SimScanner(scene, settings, rng=np.random.default_rng(scanner_seed))
-    session = Session(scanner, settings, targets=scene.epcs, max_steps=max_steps,
-                      listeners=listeners, keep_events=keep_events or record is not None)
-    if session_hook is not None:
-        session_hook(session)
-    result = session.run(planner, rng=np.random.default_rng(planner_seed))
+    with contextlib.ExitStack() as stack:
+        localizer = None
+        if fan_out > 1 or ray_address is not None:
+            from rlsar.fanout import FannedLocalizer
+
+            localizer = stack.enter_context(FannedLocalizer(settings, scene.epcs, fan_out,
+                                                            ray_address=ray_address))
+        session = Session(scanner, settings, targets=scene.epcs, max_steps=max_steps,
+                          listeners=listeners, keep_events=keep_events or record is not None,
+                          localizer=localizer)
+        if session_hook is not None:
+            session_hook(session)
+        result = session.run(planner, rng=np.random.default_rng(planner_seed))
     if record is not None:
         write_scan_dir(record, result.log(), result.trajectory(), scene)
     return Episode(planner_name, seed, scene, settings, result)

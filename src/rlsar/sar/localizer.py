@@ -13,8 +13,10 @@ so the result equals clustering the whole session at once. Memory per tag is
 one float64 hologram (8 B × voxels) plus, per open cluster, its complex sum
 (8 B × voxels, single precision as the kernel sums it; its share of P_m is
 recomputed from it), plus 24 B per used read for the DoP. The refinement's
-fine-grid sums are a cache within ``[sar] refine_cache_mb``: past it, a tag's
-are summed again from its kept reads.
+fine-grid sums are a cache: a tag keeps its own while they fit its share of
+``[sar] refine_cache_mb`` (the budget over the open targets), else they are
+summed again from its kept reads. The rule looks at no other tag's sums, so
+a session split over processes caches the same tags (:mod:`rlsar.fanout`).
 """
 
 from __future__ import annotations
@@ -78,8 +80,15 @@ class Localizer:
         self._phasors_changed = False  # a tag's channel sums changed since the last fit
         self._table_ports: set[int] = set()  # antenna ports the given table was made for
         self._table_version = 0
-        self._fine_bytes = 0  # the refinement's kept fine-grid sums, over all tags
+        # targets sharing [sar] refine_cache_mb (None: this localizer's own open targets); a
+        # fanned-out session's shards are told the whole session's count
+        self.cache_sharers: int | None = None
         for epc in targets or ():
+            self._state(epc)
+
+    def add_targets(self, epcs: Iterable[str]) -> None:
+        """Make EPCs targets before any read of theirs, in this order (after those it has)."""
+        for epc in epcs:
             self._state(epc)
 
     def _state(self, epc: str) -> TagState:
@@ -210,7 +219,6 @@ class Localizer:
     def freeze(self, epc: str) -> None:
         """Stop updating a tag (it is localized): its estimate stays as it is, at no further cost."""
         state = self._state(epc)
-        self._fine_bytes -= state.fine_bytes()
         state.frozen = True
         state.open.clear()
         state.refine_clusters.clear()
@@ -332,12 +340,10 @@ class Localizer:
         is kept (``state.phasors``) for the offset fit.
         """
         keep = rotation is None and self.settings.sar.combine == "coherent"
-        before = state.fine_bytes()
         refined = self._refiner.refine(state.refine_clusters, centres, rotation, keep)
-        self._fine_bytes += state.fine_bytes() - before
-        if self._fine_bytes > self.settings.sar.refine_cache_mb * 2**20:
-            self._fine_bytes -= state.fine_bytes()  # over the budget: summed again next time
-            for c in state.refine_clusters:
+        sharers = self.cache_sharers or sum(not s.frozen for s in self._tags.values())
+        if state.fine_bytes() > self.settings.sar.refine_cache_mb * 2**20 / max(1, sharers):
+            for c in state.refine_clusters:  # past its share of the cache: summed again next time
                 c.fine.clear()
         if refined.phasors is not None:
             state.phasors = refined.phasors
