@@ -28,6 +28,7 @@ BENCHMARKS = {  # name → arguments: the runs docs/benchmarks.md reports
     "bench_candidates": ["2"],
     "bench_env": ["600", "10"],
     "bench_scale": [],
+    "bench_fanout": [],
     "bench_startup": ["HEAD"],
     "training_floor": ["200"],
 }
