@@ -36,15 +36,6 @@ def store_log() -> ScanLog:
     return ScanLog.concat([sim.scan(tau_init(s.track)), sim.scan(SERPENTINE)])
 
 
-def state_bytes(loc: Localizer) -> int:
-    total = 0
-    for st in loc._tags.values():
-        total += st.hologram.nbytes + sum(a.nbytes for a in st.antenna_parts)
-        total += sum(c.total.nbytes + (0 if c.contribution is None else c.contribution.nbytes)
-                     for c in st.open.values())
-    return total
-
-
 def scaling(n_tags: int, reads_per_tag: int, settings: Settings) -> tuple[float, float, float]:
     scene = random_scene(n_tags, rng=np.random.default_rng(n_tags))
     rate = n_tags * reads_per_tag / 360.0 * 1.6  # about reads_per_tag kept per tag over tau_init
@@ -54,7 +45,34 @@ def scaling(n_tags: int, reads_per_tag: int, settings: Settings) -> tuple[float,
     t = time.perf_counter()
     loc.update(log)
     dt = time.perf_counter() - t
-    return dt, len(log.reads), state_bytes(loc) / n_tags
+    return dt, len(log.reads), loc.nbytes() / n_tags
+
+
+def side_by_side(runs: int = 5) -> None:
+    """The whole command on a 5-tag log: the fast kernel and the numpy reference, alternated."""
+    s = Settings()
+    scene = random_scene(5, rng=np.random.default_rng(3))
+    sim = SimScanner(scene, s, rng=np.random.default_rng(0))
+    log = ScanLog.concat([sim.scan(tau_init(s.track)), sim.scan(SERPENTINE)])
+    with tempfile.TemporaryDirectory() as d:
+        m, f, ref = Path(d) / "measurements.csv", Path(d) / "feedback.csv", Path(d) / "ref.toml"
+        write_reads(log.reads, m)
+        write_feedback(log.feedback, f)
+        ref.write_text('extends = "thesis"\n[sar]\nkernel = "reference"\n')
+        base = [sys.executable, "-m", "rlsar.cli", "localize", "-m", str(m), "-f", str(f), "--no-db",
+                "--json", str(Path(d) / "out.json")]
+        commands = {"fast": base, "reference": [*base, "--config", str(ref)]}
+        times: dict[str, list[float]] = {k: [] for k in commands}
+        for cmd in commands.values():
+            subprocess.run(cmd, check=True, capture_output=True)  # warm the numba cache
+        for _ in range(runs):
+            for name, cmd in commands.items():
+                t = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                times[name].append(time.perf_counter() - t)
+    fast, ref_s = (sorted(times[k])[runs // 2] for k in ("fast", "reference"))
+    print(f"rlsar localize, 5 tags, {len(log.reads)} reads, whole command, median of {runs} "
+          f"alternated: fast kernel {fast:.2f} s, numpy reference {ref_s:.2f} s: {ref_s / fast:.1f}x")
 
 
 def main() -> None:
@@ -70,6 +88,8 @@ def main() -> None:
         subprocess.run(cmd, check=True, capture_output=True)
         wall = time.perf_counter() - t
     print(f"rlsar localize, 15 tags, {len(log.reads)} reads: {wall:.2f} s wall (whole command)")
+    print()
+    side_by_side()
     print()
     print("| grid | tags | reads | localize [s] | per tag [ms] | state per tag [KiB] |")
     print("|---|---|---|---|---|---|")

@@ -197,3 +197,27 @@ def test_a_frequency_in_mhz_is_refused_naming_the_row_and_the_unit(tmp_path):
     with pytest.raises(InputDataError, match=r"row 2 .*frequency_hz 915.0 is outside UHF RFID's "
                                              r"840–960 MHz \(in MHz\? write Hz, 915e6\)"):
         read_reads(path)
+
+
+def test_repeated_rows_are_dropped_whatever_their_order_and_distinct_ones_kept():
+    rng = np.random.default_rng(0)
+    n = 1000
+    reads = Reads.from_columns(np.round(rng.uniform(0, 10, n), 2),  # many rows share a time
+                               rng.choice(np.array(["A", "B", "C"]), n),
+                               np.round(rng.uniform(-60, -50, n)), np.round(rng.uniform(0, 3, n), 1),
+                               np.full(n, 915e6))
+    both = Reads.concat([reads, reads.take(rng.choice(n, 50))])
+    out, dropped = both.drop_duplicates()
+    seen, keep = set(), []
+    for row in zip(both.t, both.epc, both.rssi_dbm, both.phase_rad, both.frequency_hz,
+                   both.antenna, strict=True):
+        keep.append(row not in seen)
+        seen.add(row)
+    keep = np.array(keep)
+    assert dropped == int((~keep).sum()) >= 50
+    np.testing.assert_array_equal(out.t, both.t[keep])
+    np.testing.assert_array_equal(out.epc, both.epc[keep])
+    unique_times = Reads.from_columns(np.arange(5.0), np.full(5, "A"), np.zeros(5), np.zeros(5),
+                                      np.full(5, 915e6))
+    same, none = unique_times.drop_duplicates()
+    assert same is unique_times and none == 0

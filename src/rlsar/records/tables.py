@@ -87,6 +87,24 @@ class Reads:
         """
         if len(self) < 2:
             return self, 0
+        order = np.argsort(self.t, kind="stable")  # a repeat has its original's time: only
+        ts = self.t[order]  # rows whose time another row shares need comparing whole
+        tie = ts[1:] == ts[:-1]
+        if not tie.any():
+            return self, 0
+        shared = np.zeros(len(self), dtype=bool)
+        shared[order[1:][tie]] = True
+        shared[order[:-1][tie]] = True
+        rows = np.flatnonzero(shared)
+        repeats, dropped = self.take(rows)._drop_repeats()
+        if not dropped:
+            return self, 0
+        repeat = np.zeros(len(self), dtype=bool)
+        repeat[rows[repeats]] = True
+        return self.take(~repeat), dropped
+
+    def _drop_repeats(self) -> tuple[np.ndarray, int]:
+        """Which rows repeat an earlier row (a mask), by a sort on every column, and how many."""
         _, epc_code = np.unique(self.epc, return_inverse=True)
         columns = (self.antenna, self.frequency_hz, self.phase_rad, self.rssi_dbm, epc_code, self.t)
         order = np.lexsort(columns)
@@ -96,8 +114,7 @@ class Reads:
             same &= s[1:] == s[:-1]
         repeat = np.zeros(len(self), dtype=bool)
         repeat[order[1:][same]] = True  # the later of two equal rows (lexsort is stable)
-        dropped = int(repeat.sum())
-        return (self.take(~repeat), dropped) if dropped else (self, 0)
+        return repeat, int(repeat.sum())
 
     def take(self, index: np.ndarray) -> Reads:
         """The rows selected by a boolean mask or an index array."""
