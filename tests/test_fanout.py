@@ -1,5 +1,7 @@
 """A session's localization fanned out over worker processes: the same estimates as one process."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -49,3 +51,20 @@ def test_what_couples_tags_is_refused_in_one_line():
     with FannedLocalizer(REALISTIC, ["A", "B"], 2) as fanned, \
             pytest.raises(RlsarError, match="what-ifs.*without --fan-out"):
         fanned.fork()
+
+
+def test_a_run_on_the_rig_fanned_out_localizes_its_tags(tmp_path):
+    """On the (real-time) emulator the reads differ run to run: the check is that it works."""
+    from rlsar.cli import main
+    from rlsar.records import Scene, SceneTag, write_scene
+
+    (tmp_path / "fast.toml").write_text('extends = "calibrated"\n[track]\nspeed_mm_min = 6000\n')
+    write_scene(Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 2.0, 1.3, 0.2),
+                       SceneTag("C3", 0.6, 1.6, 1.0))), tmp_path / "scene.json")
+    assert main(["run", "--track", "emulator?scale=10", "--reader", "sim", "--scene",
+                 str(tmp_path / "scene.json"), "--config", str(tmp_path / "fast.toml"),
+                 "--planner", "greedy", "--max-steps", "1", "--no-db", "--quiet",
+                 "--fan-out", "2", "--json", str(tmp_path / "two.json")]) == 0
+    two = json.loads((tmp_path / "two.json").read_text())
+    assert [t["epc"] for t in two["tags"]] == ["A1", "B2", "C3"] and two["steps"] == 1
+    assert all(t["error_m"] < 0.2 for t in two["tags"])

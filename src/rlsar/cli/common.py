@@ -37,6 +37,25 @@ def output_options(fn):
     return fn
 
 
+def fan_out_options(fn):
+    """--fan-out and --ray: the session's tags localized over workers (rlsar.fanout)."""
+    fn = click.option("--ray", "ray_address", help="run the --fan-out workers as actors on a Ray "
+                                                   "cluster: auto, or HOST:PORT (extra: ray)")(fn)
+    return click.option("--fan-out", "fan_out", default=1, show_default=True,
+                        type=click.IntRange(min=1),
+                        help="worker processes (or Ray actors) that share the tags' localization; "
+                             "the same result, for store-sized scenes")(fn)
+
+
+def fanned_localizer(settings, targets, fan_out: int, ray_address: str | None):
+    """The session's localizer when it is fanned out (None: the session makes its own)."""
+    if fan_out <= 1 and ray_address is None:
+        return None
+    from rlsar.fanout import FannedLocalizer
+
+    return FannedLocalizer(settings, targets, fan_out, ray_address=ray_address)
+
+
 class SessionOutputs:
     """The twin and the inventory of one session command, as listeners."""
 

@@ -9,6 +9,8 @@ import click
 from rlsar.cli.common import (
     SessionOutputs,
     cli,
+    fan_out_options,
+    fanned_localizer,
     max_steps_option,
     output_options,
     parse_targets,
@@ -205,11 +207,13 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
               help="give up after the edge is silent this long [s]")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @click.option("--quiet", is_flag=True, help="no progress lines (faults and notices still print)")
+@fan_out_options
 @output_options
 def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
         reader_url: str | None, scene_path: str | None, planner: str, targets: str | None,
         max_steps: int, record: Path | None, config_path: str, seed: int, timeout_s: float,
-        json_out: str, quiet: bool, twin_path: Path | None, twin_live: bool,
+        json_out: str, quiet: bool, fan_out: int, ray_address: str | None,
+        twin_path: Path | None, twin_live: bool,
         cloud_path: Path | None, camera: bool, no_db: bool, db_path: str | None) -> None:
     """The closed loop on real hardware, through an edge agent or with local devices."""
     import numpy as np
@@ -236,7 +240,8 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
                                  f"in the simulator only (rlsar simulate, rlsar evaluate)",
                                  param_hint="--planner")
     target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
-    closers = []
+    localizer = fanned_localizer(settings, target_list, fan_out, ray_address)  # before the rig
+    closers = [] if localizer is None else [localizer.close]
     if edge_url is not None:
         from rlsar.devices.edge_client import EdgeScanner
 
@@ -257,7 +262,8 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
         click.echo(f"rlsar: {flight_line(scanner.position, tau_init(settings.track), 'tau_init')}",
                    err=True)
     session = Session(scanner, settings, targets=target_list, max_steps=max_steps,
-                      listeners=[*([] if quiet else [clock.echo]), *outputs.listeners])
+                      listeners=[*([] if quiet else [clock.echo]), *outputs.listeners],
+                      localizer=localizer)
     try:
         result = session.run(chosen, rng=np.random.default_rng(seed))
     finally:

@@ -7,7 +7,14 @@ from pathlib import Path
 
 import click
 
-from rlsar.cli.common import SessionOutputs, cli, echo_progress, max_steps_option, output_options
+from rlsar.cli.common import (
+    SessionOutputs,
+    cli,
+    echo_progress,
+    fan_out_options,
+    max_steps_option,
+    output_options,
+)
 from rlsar.config import load_settings
 from rlsar.config.training import DEFAULT_SCENE_POOL
 from rlsar.planner import PLANNER_HELP
@@ -27,11 +34,7 @@ from rlsar.records import write_json
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
 @click.option("--quiet", is_flag=True, help="no progress lines")
-@click.option("--fan-out", "fan_out", default=1, show_default=True, type=click.IntRange(min=1),
-              help="worker processes (or Ray actors) that share the tags' localization; "
-                   "the same result, for store-sized scenes")
-@click.option("--ray", "ray_address", help="run the --fan-out workers as actors on a Ray "
-                                           "cluster: auto, or HOST:PORT (extra: ray)")
+@fan_out_options
 @output_options
 def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: Path | None,
              config_path: str, json_out: str, quiet: bool, fan_out: int, ray_address: str | None,
