@@ -148,6 +148,40 @@ def _furniture(scene) -> list[dict]:
     return [furniture_to_dict(b) for b in scene.furniture] if scene is not None else []
 
 
+def _blocked_by_a_file(path: Path) -> Path | None:
+    """The first existing part of ``path``'s folders that is not a folder, if any."""
+    for parent in reversed(path.parents):
+        if parent.exists() and not parent.is_dir():
+            return parent
+    return None
+
+
+def output_file(ctx, param, value):
+    """A --json PATH (or -) that can be written, checked before the run spends any time."""
+    if value is None or value == "-":
+        return value
+    path = Path(value)
+    if path.is_dir():
+        raise click.BadParameter(f"{value}: is a folder; give a file name", param=param)
+    blocker = _blocked_by_a_file(path)
+    if blocker is not None:
+        raise click.BadParameter(f"{value}: {blocker} is a file, not a folder", param=param)
+    return value
+
+
+def output_folder(ctx, param, value):
+    """A --record or --out folder that can be made, checked before the run spends any time."""
+    if value is None:
+        return value
+    path = Path(value)
+    if path.exists() and not path.is_dir():
+        raise click.BadParameter(f"{value}: is a file; give a folder", param=param)
+    blocker = _blocked_by_a_file(path)
+    if blocker is not None:
+        raise click.BadParameter(f"{value}: {blocker} is a file, not a folder", param=param)
+    return value
+
+
 def parse_targets(value: str | None) -> list[str] | None:
     """The EPCs of a ``--targets`` list (``None`` when not given)."""
     if value is None:

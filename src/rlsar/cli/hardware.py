@@ -12,6 +12,8 @@ from rlsar.cli.common import (
     fan_out_options,
     fanned_localizer,
     max_steps_option,
+    output_file,
+    output_folder,
     output_options,
     parse_targets,
 )
@@ -122,7 +124,8 @@ def _local_scanner(track_url: str, reader_url: str, scene, settings, seed: int,
               help="ZeroMQ endpoint to serve on (beyond loopback needs --keys)")
 @click.option("--keys", "keys_dir", type=click.Path(path_type=Path),
               help="CurveZMQ key folder (rlsar keys); required beyond loopback")
-@click.option("--record", type=click.Path(path_type=Path), help="folder for every row, on the edge")
+@click.option("--record", type=click.Path(path_type=Path), callback=output_folder,
+              help="folder for every row, on the edge")
 @click.option("--seed", default=0, show_default=True, type=int, help="seed of the sim reader")
 @click.option("--max-scans", type=int, help="exit after this many scans (tests)")
 def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: str, bind: str,
@@ -199,13 +202,15 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
                    "lookahead, random, spiral (hindsight needs the simulator)")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
 @max_steps_option()
-@click.option("--record", type=click.Path(path_type=Path), help="folder for every row, as it arrives")
+@click.option("--record", type=click.Path(path_type=Path), callback=output_folder,
+              help="folder for every row, as it arrives")
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed of the planner")
 @click.option("--timeout", "timeout_s", default=5.0, show_default=True,
               help="give up after the edge is silent this long [s]")
-@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@click.option("--json", "json_out", required=True, callback=output_file,
+              help="output JSON path, or - for stdout")
 @click.option("--quiet", is_flag=True, help="no progress lines (faults and notices still print)")
 @fan_out_options
 @output_options

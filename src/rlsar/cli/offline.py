@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from rlsar.cli.common import SessionOutputs, cli, output_options, parse_targets
+from rlsar.cli.common import SessionOutputs, cli, output_file, output_options, parse_targets
 from rlsar.config import load_settings
 from rlsar.errors import InputDataError
 from rlsar.records import ScanLog, path_length_m, read_feedback, read_reads, write_json
@@ -22,7 +22,8 @@ from rlsar.records import ScanLog, path_length_m, read_feedback, read_reads, wri
               help="TOML settings (a file that extends nothing builds on thesis here), or a "
                    "built-in name (thesis, calibrated, realistic)")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
-@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@click.option("--json", "json_out", required=True, callback=output_file,
+              help="output JSON path, or - for stdout")
 @output_options
 def localize(measurements: Path, feedback: Path, config_path: str,
              targets: str | None, json_out: str, twin_path: Path | None, twin_live: bool,
@@ -90,7 +91,8 @@ def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
-@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@click.option("--json", "json_out", required=True, callback=output_file,
+              help="output JSON path, or - for stdout")
 @output_options
 def replay(directory: Path, config_path: str, targets: str | None, json_out: str,
            twin_path: Path | None, twin_live: bool, cloud_path: Path | None, camera: bool,

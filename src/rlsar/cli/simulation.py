@@ -13,6 +13,8 @@ from rlsar.cli.common import (
     echo_progress,
     fan_out_options,
     max_steps_option,
+    output_file,
+    output_folder,
     output_options,
 )
 from rlsar.config import load_settings
@@ -28,11 +30,12 @@ from rlsar.records import write_json
               help=f"planner: {PLANNER_HELP}")
 @click.option("--seed", default=0, show_default=True, type=int, help="random seed")
 @max_steps_option()
-@click.option("--record", type=click.Path(path_type=Path),
+@click.option("--record", type=click.Path(path_type=Path), callback=output_folder,
               help="folder for measurements, feedback, trajectory and scene files")
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
-@click.option("--json", "json_out", required=True, help="output JSON path, or - for stdout")
+@click.option("--json", "json_out", required=True, callback=output_file,
+              help="output JSON path, or - for stdout")
 @click.option("--quiet", is_flag=True, help="no progress lines")
 @fan_out_options
 @output_options
@@ -85,7 +88,7 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
 @click.option("--workers", type=click.IntRange(min=1), help="processes (default: every core)")
 @click.option("--ray", "ray_address", help="run the rounds on a Ray cluster: auto, or HOST:PORT "
                                            "(extra: ray)")
-@click.option("--out", required=True, type=click.Path(path_type=Path),
+@click.option("--out", required=True, type=click.Path(path_type=Path), callback=output_folder,
               help="folder for results.json, report.md and the figures")
 def evaluate(scene_path: str, n_tags: int | None, track_size: str | None, planners: str,
              rounds: int, seed: int, max_steps: int, config_path: str, workers: int | None,
@@ -138,6 +141,7 @@ def _track_size(text: str) -> tuple[float, float]:
 
 @cli.command()
 @click.option("--out", default="out/demo", show_default=True, type=click.Path(path_type=Path),
+              callback=output_folder,
               help="folder for the results")
 @click.option("--planner", default="ppo", show_default=True,
               help=f"planner: {PLANNER_HELP}")
@@ -193,7 +197,7 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
 
 
 @cli.command()
-@click.option("--out", required=True, type=click.Path(path_type=Path),
+@click.option("--out", required=True, type=click.Path(path_type=Path), callback=output_folder,
               help="folder for policy.zip, policy.json and learning_curve.png")
 @click.option("--timesteps", default=150_000, show_default=True, type=click.IntRange(min=0),
               help="PPO's environment interactions (thesis §4.2); after --imitate, those of the "
