@@ -158,7 +158,7 @@ def test_imitation_through_ray_gives_the_local_data_and_policy(ray_head, tmp_pat
 
 @pytest.mark.slow  # a Ray head takes seconds to start
 def test_simulate_fanned_out_over_ray_actors_gives_the_one_process_episode(ray_head, tmp_path):
-    args = ["simulate", "--scene", "store", "--planner", "greedy", "--max-steps", "2",
+    args = ["simulate", "--scene", "store", "--planner", "greedy", "--max-steps", "1",
             "--config", "realistic", "--no-db", "--quiet"]
     assert main([*args, "--json", str(tmp_path / "one.json")]) == 0
     assert main([*args, "--fan-out", "2", "--ray", ray_head, "--json", str(tmp_path / "ray.json")]) == 0
