@@ -1,3 +1,4 @@
+import json
 
 import numpy as np
 import pytest
@@ -61,6 +62,27 @@ def test_two_simulated_runs_with_one_tag_moved_flag_exactly_that_tag(tmp_path, c
     lines = capsys.readouterr().out.splitlines()
     flagged = [ln.split()[0] for ln in lines[1:] if "MOVED" in ln]
     assert flagged == ["B2"]
+    assert "last heard" in lines[0] and all(" s ago" in ln or " min ago" in ln for ln in lines[1:])
+    assert main(["inventory", "list", "--db", str(db), "--json", str(tmp_path / "tags.json")]) == 0
+    tags = {t["epc"]: t for t in json.loads((tmp_path / "tags.json").read_text())["tags"]}
+    assert set(tags) == {"A1", "B2"} and tags["B2"]["moved"] and not tags["A1"]["moved"]
+    assert tags["B2"]["last_seen_iso"].endswith("Z") and tags["A1"]["x"] is not None
+
+
+def test_a_listed_tag_says_what_it_is_and_when_it_was_last_heard(tmp_path, capsys):
+    from rlsar.cli.inventory import ago
+
+    db = tmp_path / "inv.sqlite"
+    write_scene(Scene(TINY.tags, furniture=TINY.furniture, extra={"items": {"A1": "blue mug, 6 pack"}}),
+                tmp_path / "s.json")
+    assert main(["simulate", "--scene", str(tmp_path / "s.json"), "--planner", "spiral",
+                 "--max-steps", "0", "--db", str(db), "--quiet", "--json", "-"]) == 0
+    capsys.readouterr()
+    assert main(["inventory", "list", "--db", str(db)]) == 0
+    out = capsys.readouterr().out
+    assert "blue mug, 6 pack" in out.splitlines()[1] and out.splitlines()[1].startswith("A1")
+    assert (ago(0.0, 40.0), ago(0.0, 3 * 3600 + 5), ago(0.0, 2 * 86400), ago(None, 1.0)) == \
+        ("40 s ago", "3 h ago", "2 d ago", "never")
 
 
 def test_ply_point_cloud_ascii_and_binary(tmp_path):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from rlsar.cli.common import cli, db_option
+from rlsar.cli.common import cli, db_option, output_file
 from rlsar.errors import InputDataError
 
 
@@ -39,18 +39,42 @@ def _place(fn):
 @inventory.command("list")
 @db_option
 @_place
-def inventory_list(db_path: str | None, store: str | None, track: str | None) -> None:
-    """Every tag on every track: its latest position there [m], or "seen" where never localized."""
+@click.option("--json", "json_out", callback=output_file,
+              help="write the tags as JSON (the map's /api/tags form) to PATH, or - for stdout")
+def inventory_list(db_path: str | None, store: str | None, track: str | None,
+                   json_out: str | None) -> None:
+    """Every tag on every track: its item, latest position there [m] and when it was last heard."""
     from rlsar.inventory import Inventory
+    from rlsar.inventory.records import tag_json
+    from rlsar.records import write_json
 
     inv = Inventory(db_path, readonly=True)
-    click.echo(f"{'EPC':<26}{'x':>7}{'y':>7}{'z':>7}  {'state':<11}{'localized at':<21}store / track")
-    for t in inv.tags(store, track):
+    tags = inv.tags(store, track)
+    inv.close()
+    if json_out is not None:
+        write_json({"tags": [tag_json(t) for t in tags]}, json_out)
+        return
+    now = time.time()
+    width = max([len(t.label or "") for t in tags] + [4])
+    click.echo(f"{'EPC':<26}{'item':<{width + 2}}{'x':>7}{'y':>7}{'z':>7}  {'state':<11}"
+               f"{'localized at':<21}{'last heard':<14}store / track")
+    for t in tags:
         pos = _position((t.x, t.y, t.z))
         state = "MOVED" if t.moved else ("localized" if t.localized else "seen")
-        click.echo(f"{t.epc:<26}{pos[0]:>7}{pos[1]:>7}{pos[2]:>7}  {state:<11}"
-                   f"{_when(t.converged_at):<21}{t.store} / {t.track}")
-    inv.close()
+        click.echo(f"{t.epc:<26}{t.label or '-':<{width + 2}}{pos[0]:>7}{pos[1]:>7}{pos[2]:>7}  "
+                   f"{state:<11}{_when(t.converged_at):<21}{ago(t.last_seen, now):<14}"
+                   f"{t.store} / {t.track}")
+
+
+def ago(t: float | None, now: float) -> str:
+    """How long ago ``t`` was, as a person says it: "40 s ago", "3 h ago", "2 d ago"."""
+    if t is None:
+        return "never"
+    seconds = max(0.0, now - t)
+    for unit, size in (("d", 86400), ("h", 3600), ("min", 60)):
+        if seconds >= size:
+            return f"{int(seconds // size)} {unit} ago"
+    return f"{int(seconds)} s ago"
 
 
 @inventory.command("moved")

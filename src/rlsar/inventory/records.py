@@ -82,6 +82,30 @@ class TagRecord:
         return self.x is not None
 
 
+def tag_json(t: TagRecord) -> dict[str, Any]:
+    """A tag on a track as the API and `inventory list --json` give it: millimetres, ISO times."""
+    region = t.region if t.region[0] is not None else (t.cx, t.cy, t.cz)
+    return {"epc": t.epc, "label": t.label, "x": rounded_mm(t.x), "y": rounded_mm(t.y),
+            "z": rounded_mm(t.z), "region": [rounded_mm(v) for v in region],
+            "interval": [rounded_mm(v) for v in (t.cx, t.cy, t.cz)],
+            "localized": t.localized, "converged_at": t.converged_at,
+            "converged_at_iso": iso_time(t.converged_at), "moved": t.moved,
+            "move": move_json(t.move) if t.move is not None else None,
+            "first_seen": t.first_seen, "first_seen_iso": iso_time(t.first_seen),
+            "last_seen": t.last_seen, "last_seen_iso": iso_time(t.last_seen),
+            "store": t.store, "track": t.track}
+
+
+def move_json(m: MoveRecord) -> dict[str, Any]:
+    """A move as the API gives it: millimetres, ISO times."""
+    return {"id": m.id, "epc": m.epc, "label": m.label, "store": m.store, "track": m.track,
+            "t": m.t, "t_iso": iso_time(m.t), "from_run": m.from_run, "to_run": m.to_run,
+            "from": [rounded_mm(v) for v in m.from_position],
+            "to": [rounded_mm(v) for v in m.to_position],
+            "cleared_at": m.cleared_at, "cleared_at_iso": iso_time(m.cleared_at),
+            "cleared_by": m.cleared_by}
+
+
 MOVE_COLUMNS = ("m.id", "m.epc", "m.store", "m.track", "m.t", "m.from_run", "m.to_run", "m.from_x",
                 "m.from_y", "m.from_z", "m.to_x", "m.to_y", "m.to_z", "m.cleared_at",
                 "m.cleared_by", "g.label")

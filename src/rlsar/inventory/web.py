@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from rlsar.errors import InputDataError, optional_import
-from rlsar.inventory.records import LENGTH_COLUMNS, MoveRecord, TagRecord, iso_time, rounded_mm
+from rlsar.inventory.records import LENGTH_COLUMNS, iso_time, move_json, rounded_mm, tag_json
 from rlsar.inventory.store import Inventory
 from rlsar.netaddr import is_loopback_host
 
@@ -58,28 +58,6 @@ without it afterwards.</p>
 <p>The token is the text in the file the store's administrator gave to
 <code>rlsar inventory serve --token-file</code>.</p>
 </body></html>"""
-
-
-def _tag_json(t: TagRecord) -> dict[str, Any]:
-    region = t.region if t.region[0] is not None else (t.cx, t.cy, t.cz)
-    return {"epc": t.epc, "label": t.label, "x": rounded_mm(t.x), "y": rounded_mm(t.y),
-            "z": rounded_mm(t.z), "region": [rounded_mm(v) for v in region],
-            "interval": [rounded_mm(v) for v in (t.cx, t.cy, t.cz)],
-            "localized": t.localized, "converged_at": t.converged_at,
-            "converged_at_iso": iso_time(t.converged_at), "moved": t.moved,
-            "move": _move_json(t.move) if t.move is not None else None,
-            "first_seen": t.first_seen, "first_seen_iso": iso_time(t.first_seen),
-            "last_seen": t.last_seen, "last_seen_iso": iso_time(t.last_seen),
-            "store": t.store, "track": t.track}
-
-
-def _move_json(m: MoveRecord) -> dict[str, Any]:
-    return {"id": m.id, "epc": m.epc, "label": m.label, "store": m.store, "track": m.track,
-            "t": m.t, "t_iso": iso_time(m.t), "from_run": m.from_run, "to_run": m.to_run,
-            "from": [rounded_mm(v) for v in m.from_position],
-            "to": [rounded_mm(v) for v in m.to_position],
-            "cleared_at": m.cleared_at, "cleared_at_iso": iso_time(m.cleared_at),
-            "cleared_by": m.cleared_by}
 
 
 def _row_json(row: dict[str, Any]) -> dict[str, Any]:
@@ -183,7 +161,7 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         found = query(inventory.tags, *place(request))
         if q:
             found = [t for t in found if q in t.epc.lower() or q in (t.label or "").lower()]
-        return JSONResponse([_tag_json(t) for t in found])
+        return JSONResponse([tag_json(t) for t in found])
 
     def tag(request: Request) -> JSONResponse:
         epc = request.path_params["epc"]
@@ -191,13 +169,13 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         if not history:
             return JSONResponse({"error": f"no tag {epc} in the inventory"}, status_code=404)
         known = [t for t in query(inventory.tags, *place(request)) if t.epc == epc]
-        return JSONResponse({"tag": _tag_json(known[0]) if known else None,
-                             "places": [_tag_json(t) for t in known],
+        return JSONResponse({"tag": tag_json(known[0]) if known else None,
+                             "places": [tag_json(t) for t in known],
                              "history": [_row_json(h) for h in history]})
 
     def moved(request: Request) -> JSONResponse:
         every = request.query_params.get("all") in ("1", "true", "yes")
-        return JSONResponse([_move_json(m) for m in query(inventory.moves, *place(request),
+        return JSONResponse([move_json(m) for m in query(inventory.moves, *place(request),
                                                           open_only=not every)])
 
     def runs(request: Request) -> JSONResponse:
