@@ -198,6 +198,40 @@ def test_concurrent_writers_lose_nothing_and_a_killed_run_stays_unfinished(inven
     inv.close()
 
 
+SHARED_WRITER = """
+import sys
+from rlsar.inventory import Inventory
+from rlsar.sar.localizer import TagEstimate
+target, worker = sys.argv[1], int(sys.argv[2])
+inv = Inventory(target)
+epcs = ["SHARED-%02d" % k for k in range(12)]
+if worker % 2:
+    epcs.reverse()  # a scene's order, not the EPCs'
+for run_index in range(12):
+    run = inv.start_run("simulate", store="s", track="track-%d" % worker)
+    for step in range(3):
+        estimates = [TagEstimate(e, (1.0, 1.0, 0.5), (0.2, 0.2, 0.4), 0.05, step == 2, 10, 10,
+                                 (0.2, 0.2, 0.4)) for e in epcs]
+        inv.record(run, step, estimates)
+    inv.finish_run(run, estimates, total_distance_m=1.0, all_converged=True)
+inv.close()
+"""
+
+
+def test_writers_on_other_tracks_sharing_items_never_deadlock(inventory_target):
+    """The same items heard from two tracks, their estimates in opposite orders (issue 38)."""
+    Inventory(inventory_target).close()
+    procs = [subprocess.Popen([sys.executable, "-c", SHARED_WRITER, inventory_target, str(w)],
+                              stderr=subprocess.PIPE, text=True) for w in range(4)]
+    errors = [p.communicate(timeout=300)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0] * 4, errors
+    inv = Inventory(inventory_target, readonly=True)
+    runs = inv.runs()
+    assert len(runs) == 48 and all(r["finished_at"] is not None for r in runs)
+    assert len([t for t in inv.tags() if t.converged_at is not None]) == 12 * 4  # 12 items, 4 tracks
+    inv.close()
+
+
 def test_inventory_commands_read_a_postgresql_database(postgres_server, capsys):
     url = postgres_server.new_database()
     inv = Inventory(url)

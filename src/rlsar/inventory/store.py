@@ -189,11 +189,16 @@ class Inventory:
         """
         now = time.time()
         moved: list[str] = []
+        # rows are locked in one order by every writer: tags, then placements, by EPC (as
+        # record() does); a scene's order here deadlocked against another run's record()
+        converged = sorted((e for e in estimates if e.converged and e.position is not None),
+                           key=lambda e: e.epc)
         with self.engine.write() as tx:
             store, track = tx.execute("SELECT store, track FROM runs WHERE id=?", (run_id,))[0]
-            for e in estimates:
-                if not e.converged or e.position is None:
-                    continue
+            tx.executemany("INSERT INTO tags (epc, first_seen, last_seen) VALUES (?,?,?) "
+                           "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen",
+                           [(e.epc, now, now) for e in converged])
+            for e in converged:
                 prev = tx.execute(
                     "SELECT x, y, z, COALESCE(region_cx, cx), COALESCE(region_cy, cy), "
                     "COALESCE(region_cz, cz), converged_run FROM placements "
@@ -214,9 +219,6 @@ class Inventory:
                              *e.position))
                     else:  # found where it was (or where it moved to): the place is confirmed
                         tx.execute(open_moves, (now, f"run {run_id}", *place))
-                tx.execute("INSERT INTO tags (epc, first_seen, last_seen) VALUES (?,?,?) "
-                           "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen",
-                           (e.epc, now, now))
                 tx.execute(
                     "INSERT INTO placements (store, track, epc, first_seen, last_seen, last_run) "
                     "VALUES (?,?,?,?,?,?) ON CONFLICT(store, track, epc) DO UPDATE SET "
