@@ -90,7 +90,8 @@ def test_killing_the_edge_mid_scan_ends_run_with_one_line_and_reads_on_disk(setu
     run = subprocess.Popen(
         _cli("run", "--edge", f"tcp://127.0.0.1:{port}", "--scene", str(setup / "scene.json"),
              "--config", str(setup / "fast.toml"), "--timeout", "2", "--record",
-             str(setup / "rec"), "--json", str(setup / "never.json"), "--no-db"),
+             str(setup / "rec"), "--json", str(setup / "never.json"), "--db",
+             str(setup / "inventory.sqlite")),
         stderr=subprocess.PIPE, text=True)
     time.sleep(3.0)  # inside tau_init (about 6 s)
     edge.kill()
@@ -102,6 +103,12 @@ def test_killing_the_edge_mid_scan_ends_run_with_one_line_and_reads_on_disk(setu
     assert len(lines) == 1 and "silent" in lines[0] and "Traceback" not in err
     assert len(read_reads(setup / "rec" / "measurements.csv")) > 0
     assert not (setup / "never.json").exists()
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(setup / "inventory.sqlite", readonly=True)
+    (record,) = inv.runs()  # ended, and said so: not a run that flew its course
+    inv.close()
+    assert record["finished_at"] is not None and "silent" in record["aborted"]
 
 
 class _Still:

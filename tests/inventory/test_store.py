@@ -232,6 +232,18 @@ def test_writers_on_other_tracks_sharing_items_never_deadlock(inventory_target):
     inv.close()
 
 
+def test_a_run_that_ended_early_is_recorded_so_and_keeps_what_it_localized(inventory_target):
+    inv = Inventory(inventory_target)
+    done, cut = inv.start_run("simulate", track="a"), inv.start_run("run", track="b")
+    inv.finish_run(done, [_estimate("A", 1.0)], total_distance_m=3.0, all_converged=True)
+    inv.finish_run(cut, [_estimate("B", 2.0)], total_distance_m=1.2, all_converged=False,
+                   aborted="edge tcp://pi:5555: silent for 5 s")
+    runs = {r["id"]: r for r in inv.runs()}
+    assert runs[done]["aborted"] is None and runs[cut]["aborted"].startswith("edge tcp://pi:5555")
+    assert {t.epc for t in inv.tags() if t.localized} == {"A", "B"}
+    inv.close()
+
+
 def test_inventory_commands_read_a_postgresql_database(postgres_server, capsys):
     url = postgres_server.new_database()
     inv = Inventory(url)

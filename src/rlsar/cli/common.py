@@ -105,10 +105,12 @@ class SessionOutputs:
             out["reference"] = self.reference
         return out
 
-    def finish(self, estimates, distance_m=None, all_converged=None) -> list[str]:
+    def finish(self, estimates, distance_m=None, all_converged=None,
+               aborted: str | None = None) -> list[str]:
         """Close the run in the inventory and the twin; returns the EPCs flagged as moved.
 
-        With ``[site] reference_tags``, says how the reference tags fared (:attr:`reference`).
+        ``aborted`` says why the run ended early (it is recorded so, not as done). With
+        ``[site] reference_tags``, says how the reference tags fared (:attr:`reference`).
         """
         from rlsar.experiments.reference import reference_lines, reference_report
 
@@ -122,7 +124,7 @@ class SessionOutputs:
                 try:
                     moved = self.inventory.finish_run(self.run_id, estimates,
                                                       total_distance_m=distance_m,
-                                                      all_converged=all_converged)
+                                                      all_converged=all_converged, aborted=aborted)
                 except RlsarError as exc:
                     error = str(exc)
             if error is not None:  # the session's result still stands and is still written

@@ -269,10 +269,17 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     session = Session(scanner, settings, targets=target_list, max_steps=max_steps,
                       listeners=[*([] if quiet else [clock.echo]), *outputs.listeners],
                       localizer=localizer)
+    aborted = None
     try:
         result = session.run(chosen, rng=np.random.default_rng(seed))
+    except KeyboardInterrupt:
+        aborted = "interrupted (Ctrl-C or SIGTERM)"
+        raise
+    except Exception as exc:  # a fault: the run is recorded as ended early, with why
+        aborted = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise
     finally:
-        outputs.finish(session.estimates, session.distance_m, session.all_converged)
+        outputs.finish(session.estimates, session.distance_m, session.all_converged, aborted)
         for close in closers:
             close()
     if scene is not None:

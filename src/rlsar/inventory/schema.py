@@ -7,7 +7,7 @@ version 1 and migrated, so both engines always take the same path.
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 
 SCHEMA_V1 = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -73,6 +73,8 @@ ALTER TABLE runs ADD COLUMN furniture TEXT;
 """ + "".join(f"ALTER TABLE tags DROP COLUMN {column};\n" for column in (
         "x", "y", "z", "cx", "cy", "cz", "region_cx", "region_cy", "region_cz", "converged_at",
         "moved", "moved_at", "site", "track")),
+    # why a run ended before it was done (the edge lost, Ctrl-C); NULL: it ran to its end
+    5: "ALTER TABLE runs ADD COLUMN aborted TEXT;\n",
 }
 
 

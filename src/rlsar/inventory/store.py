@@ -179,13 +179,14 @@ class Inventory:
 
     def finish_run(self, run_id: int, estimates: Sequence[TagEstimate], *,
                    total_distance_m: float | None = None, all_converged: bool | None = None,
-                   margin_m: float = MOVED_MARGIN_M) -> list[str]:
+                   margin_m: float = MOVED_MARGIN_M, aborted: str | None = None) -> list[str]:
         """Close a run: place each converged tag on the run's track; returns the EPCs that moved.
 
         A tag moved when its new position lies outside the box of its previous
         position on the same track by more than ``margin_m`` in any axis (other
         tracks measure in other frames). A tag found within the box of an open
-        move's new place confirms the move and clears it.
+        move's new place confirms the move and clears it. ``aborted`` says why a run
+        ended before it was done; the tags it localized up to then are placed all the same.
         """
         now = time.time()
         moved: list[str] = []
@@ -230,9 +231,10 @@ class Inventory:
                     "WHERE store=? AND track=? AND epc=?",
                     (*e.position, *(finite_or_none(v) for v in e.interval),
                      *(finite_or_none(v) for v in e.region), now, run_id, *place))
-            tx.execute("UPDATE runs SET finished_at=?, total_distance_m=?, all_converged=? "
-                       "WHERE id=?", (now, total_distance_m,
-                                      None if all_converged is None else int(all_converged), run_id))
+            tx.execute("UPDATE runs SET finished_at=?, total_distance_m=?, all_converged=?, "
+                       "aborted=? WHERE id=?",
+                       (now, total_distance_m, None if all_converged is None else int(all_converged),
+                        aborted, run_id))
         return moved
 
     def acknowledge(self, epcs: Sequence[str], store: str | None = None,
@@ -298,13 +300,17 @@ class Inventory:
         return [dict(zip(names, r, strict=True)) for r in rows]
 
     def runs(self) -> list[dict[str, Any]]:
-        """Every run, newest first; ``finished_at`` is empty for a run that never finished."""
+        """Every run, newest first.
+
+        ``finished_at`` is empty for a run that never finished (its process was killed);
+        ``aborted`` says why a run that ended early did (None: it ran to its end).
+        """
         with self.engine.read() as tx:
             rows = tx.execute("SELECT id, store, track, command, planner, started_at, finished_at, "
-                              "total_distance_m, all_converged, settings, furniture FROM runs "
-                              "ORDER BY id DESC")
+                              "total_distance_m, all_converged, settings, furniture, aborted "
+                              "FROM runs ORDER BY id DESC")
         names = ("id", "store", "track", "command", "planner", "started_at", "finished_at",
-                 "total_distance_m", "all_converged", "settings", "furniture")
+                 "total_distance_m", "all_converged", "settings", "furniture", "aborted")
         return [dict(zip(names, r, strict=True)) for r in rows]
 
     def export_csv(self, out: str | Path) -> int:
