@@ -244,6 +244,38 @@ def test_a_run_that_ended_early_is_recorded_so_and_keeps_what_it_localized(inven
     inv.close()
 
 
+KILLED_WRITER = """
+import sys, time
+from rlsar.inventory import Inventory
+from rlsar.sar.localizer import TagEstimate
+inv = Inventory(sys.argv[1])
+run = inv.start_run("run", track="aisle-1")
+for step in range(3):  # two of three tags converge at step 1; then the process is killed
+    inv.record(run, step, [TagEstimate(e, (1.0 + k, 1.0, 0.5), (0.2, 0.2, 0.4), 0.05,
+                                       step >= 1 and e != "C", 10, 10, (0.2, 0.2, 0.4))
+                           for k, e in enumerate("ABC")])
+print("recorded", flush=True)
+time.sleep(600)
+"""
+
+
+def test_a_killed_run_keeps_the_tags_it_localized(inventory_target):
+    """kill -9 after some tags converged: their places stand, the run stays unfinished (issue 38)."""
+    Inventory(inventory_target).close()
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, inventory_target],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "recorded", proc.stderr.read()
+    proc.kill()
+    proc.communicate(timeout=30)
+    inv = Inventory(inventory_target, readonly=True)
+    placed = {t.epc: t for t in inv.tags()}
+    (run,) = inv.runs()
+    inv.close()
+    assert run["finished_at"] is None
+    assert placed["A"].localized and placed["A"].x == pytest.approx(1.0)
+    assert placed["B"].localized and not placed["C"].localized
+
+
 def test_inventory_commands_read_a_postgresql_database(postgres_server, capsys):
     url = postgres_server.new_database()
     inv = Inventory(url)

@@ -154,7 +154,7 @@ class Inventory:
 
     def record(self, run_id: int, step: int, estimates: Sequence[TagEstimate],
                t: float | None = None) -> None:
-        """Store one scan's estimates, committed at once."""
+        """Store one scan's estimates, committed at once; the tags that converged are placed."""
         now = time.time() if t is None else t
         rows = [(run_id, e.epc, now, step, *(e.position or (None, None, None)),
                  *(finite_or_none(v) for v in e.interval), finite_or_none(e.dop), int(e.converged),
@@ -176,66 +176,78 @@ class Inventory:
                 "VALUES (?,?,?,?,?,?) ON CONFLICT(store, track, epc) DO UPDATE SET "
                 "last_seen=excluded.last_seen, last_run=excluded.last_run",
                 [(store, track, epc, now, now, run_id) for epc in epcs])
+            self._place(tx, run_id, store, track, estimates, now)  # kept if the run is killed
 
     def finish_run(self, run_id: int, estimates: Sequence[TagEstimate], *,
                    total_distance_m: float | None = None, all_converged: bool | None = None,
                    margin_m: float = MOVED_MARGIN_M, aborted: str | None = None) -> list[str]:
-        """Close a run: place each converged tag on the run's track; returns the EPCs that moved.
+        """Close a run: place each converged tag not placed yet; returns the EPCs that moved in it.
 
-        A tag moved when its new position lies outside the box of its previous
-        position on the same track by more than ``margin_m`` in any axis (other
-        tracks measure in other frames). A tag found within the box of an open
-        move's new place confirms the move and clears it. ``aborted`` says why a run
-        ended before it was done; the tags it localized up to then are placed all the same.
+        :meth:`record` places a tag at the scan it converges in, so a run whose
+        process is killed keeps what it localized. ``aborted`` says why a run
+        ended before it was done; its tags are placed all the same.
         """
         now = time.time()
-        moved: list[str] = []
-        # rows are locked in one order by every writer: tags, then placements, by EPC (as
-        # record() does); a scene's order here deadlocked against another run's record()
-        converged = sorted((e for e in estimates if e.converged and e.position is not None),
-                           key=lambda e: e.epc)
         with self.engine.write() as tx:
             store, track = tx.execute("SELECT store, track FROM runs WHERE id=?", (run_id,))[0]
-            tx.executemany("INSERT INTO tags (epc, first_seen, last_seen) VALUES (?,?,?) "
-                           "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen",
-                           [(e.epc, now, now) for e in converged])
-            for e in converged:
-                prev = tx.execute(
-                    "SELECT x, y, z, COALESCE(region_cx, cx), COALESCE(region_cy, cy), "
-                    "COALESCE(region_cz, cz), converged_run FROM placements "
-                    "WHERE store=? AND track=? AND epc=?", (store, track, e.epc))
-                place = (store, track, e.epc)
-                if prev and prev[0][0] is not None:
-                    is_moved = any(abs(e.position[axis] - prev[0][axis])
-                                   > (prev[0][3 + axis] or 0.0) / 2 + margin_m for axis in range(3))
-                    open_moves = ("UPDATE moves SET cleared_at=?, cleared_by=? WHERE store=? AND "
-                                  "track=? AND epc=? AND cleared_at IS NULL")
-                    if is_moved:
-                        moved.append(e.epc)
-                        tx.execute(open_moves, (now, "moved again", *place))
-                        tx.execute(
-                            "INSERT INTO moves (epc, store, track, t, from_run, to_run, from_x, "
-                            "from_y, from_z, to_x, to_y, to_z) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
-                            (e.epc, store, track, now, prev[0][6], run_id, *prev[0][:3],
-                             *e.position))
-                    else:  # found where it was (or where it moved to): the place is confirmed
-                        tx.execute(open_moves, (now, f"run {run_id}", *place))
-                tx.execute(
-                    "INSERT INTO placements (store, track, epc, first_seen, last_seen, last_run) "
-                    "VALUES (?,?,?,?,?,?) ON CONFLICT(store, track, epc) DO UPDATE SET "
-                    "last_seen=excluded.last_seen, last_run=excluded.last_run",
-                    (*place, now, now, run_id))
-                tx.execute(
-                    "UPDATE placements SET x=?, y=?, z=?, cx=?, cy=?, cz=?, region_cx=?, "
-                    "region_cy=?, region_cz=?, converged_at=?, converged_run=? "
-                    "WHERE store=? AND track=? AND epc=?",
-                    (*e.position, *(finite_or_none(v) for v in e.interval),
-                     *(finite_or_none(v) for v in e.region), now, run_id, *place))
+            self._place(tx, run_id, store, track, estimates, now, margin_m)
             tx.execute("UPDATE runs SET finished_at=?, total_distance_m=?, all_converged=?, "
                        "aborted=? WHERE id=?",
                        (now, total_distance_m, None if all_converged is None else int(all_converged),
                         aborted, run_id))
-        return moved
+            rows = tx.execute("SELECT DISTINCT epc FROM moves WHERE to_run=? ORDER BY epc",
+                              (run_id,))
+        return [r[0] for r in rows]
+
+    @staticmethod
+    def _place(tx, run_id: int, store: str, track: str, estimates: Sequence[TagEstimate],
+               now: float, margin_m: float = MOVED_MARGIN_M) -> None:
+        """Place the converged tags this run has not placed yet on its track, and note moves.
+
+        A tag moved when its new position lies outside the box of its previous
+        position on the same track by more than ``margin_m`` in any axis (other
+        tracks measure in other frames). A tag found within the box of an open
+        move's new place confirms the move and clears it. Rows are locked in one
+        order by every writer, tags then placements, by EPC: a scene's order
+        deadlocked against another run's :meth:`record`.
+        """
+        converged = sorted((e for e in estimates if e.converged and e.position is not None),
+                           key=lambda e: e.epc)
+        tx.executemany("INSERT INTO tags (epc, first_seen, last_seen) VALUES (?,?,?) "
+                       "ON CONFLICT(epc) DO UPDATE SET last_seen=excluded.last_seen",
+                       [(e.epc, now, now) for e in converged])
+        for e in converged:
+            prev = tx.execute(
+                "SELECT x, y, z, COALESCE(region_cx, cx), COALESCE(region_cy, cy), "
+                "COALESCE(region_cz, cz), converged_run FROM placements "
+                "WHERE store=? AND track=? AND epc=?", (store, track, e.epc))
+            if prev and prev[0][6] == run_id:
+                continue  # placed at the scan it converged in
+            place = (store, track, e.epc)
+            if prev and prev[0][0] is not None:
+                is_moved = any(abs(e.position[axis] - prev[0][axis])
+                               > (prev[0][3 + axis] or 0.0) / 2 + margin_m for axis in range(3))
+                open_moves = ("UPDATE moves SET cleared_at=?, cleared_by=? WHERE store=? AND "
+                              "track=? AND epc=? AND cleared_at IS NULL")
+                if is_moved:
+                    tx.execute(open_moves, (now, "moved again", *place))
+                    tx.execute(
+                        "INSERT INTO moves (epc, store, track, t, from_run, to_run, from_x, "
+                        "from_y, from_z, to_x, to_y, to_z) VALUES (?,?,?,?,?,?,?,?,?,?,?,?)",
+                        (e.epc, store, track, now, prev[0][6], run_id, *prev[0][:3], *e.position))
+                else:  # found where it was (or where it moved to): the place is confirmed
+                    tx.execute(open_moves, (now, f"run {run_id}", *place))
+            tx.execute(
+                "INSERT INTO placements (store, track, epc, first_seen, last_seen, last_run) "
+                "VALUES (?,?,?,?,?,?) ON CONFLICT(store, track, epc) DO UPDATE SET "
+                "last_seen=excluded.last_seen, last_run=excluded.last_run",
+                (*place, now, now, run_id))
+            tx.execute(
+                "UPDATE placements SET x=?, y=?, z=?, cx=?, cy=?, cz=?, region_cx=?, "
+                "region_cy=?, region_cz=?, converged_at=?, converged_run=? "
+                "WHERE store=? AND track=? AND epc=?",
+                (*e.position, *(finite_or_none(v) for v in e.interval),
+                 *(finite_or_none(v) for v in e.region), now, run_id, *place))
 
     def acknowledge(self, epcs: Sequence[str], store: str | None = None,
                     track: str | None = None) -> list[str]:
