@@ -89,3 +89,36 @@ def test_a_server_lost_mid_run_is_one_line_and_no_pool_chatter(own_server, capfd
     time.sleep(2.5)  # the pool tries to reconnect in the background meanwhile
     inv.close()
     assert capfd.readouterr().err == ""
+
+
+def test_a_server_restarted_mid_run_loses_no_scan_of_it(own_server, capfd):
+    """pg_ctl restart between two scans: the scan it missed goes in with the next (issue 38)."""
+    from rlsar.inventory import InventoryRecorder
+    from tests.inventory.test_store import _estimate
+
+    inv = Inventory(own_server.new_database())
+    run = inv.start_run("run")
+    recorder = InventoryRecorder(inv, run)
+
+    def scan(step):
+        recorder(type("Event", (), {"step": step, "estimates": (_estimate("A", 1.0 + step / 10,
+                                                                          converged=step == 4),)})())
+
+    scan(0)
+    own_server.stop()
+    scan(1)  # the server is down: this scan waits
+    assert recorder.error is not None and len(recorder.pending) == 1
+    own_server.start()
+    deadline = time.monotonic() + 20
+    step = 2
+    while recorder.pending or step < 5:  # later scans, until the pool is back and all went in
+        assert time.monotonic() < deadline, recorder.error
+        scan(step)
+        step += 1
+        time.sleep(0.5)
+    inv.finish_run(run, [_estimate("A", 1.4)])
+    steps = sorted(r["step"] for r in inv.history("A"))
+    assert steps == list(range(step)), steps
+    assert [t.epc for t in inv.tags() if t.localized] == ["A"]
+    inv.close()
+    assert "Traceback" not in capfd.readouterr().err

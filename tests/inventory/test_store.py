@@ -125,6 +125,9 @@ def test_a_writer_lock_held_too_long_is_one_line_and_the_session_goes_on(invento
     holder.close()
     inv.record(run, 2, [estimate])  # the lock gone, writing works again
     assert len(inv.history("A")) == 1
+    recorder(type("Event", (), {"step": 3, "estimates": (estimate,)})())
+    assert recorder.error is None and recorder.pending == []  # the waiting scan 1 went in first
+    assert sorted(r["step"] for r in inv.history("A")) == [1, 2, 3]
     inv.close()
 
 

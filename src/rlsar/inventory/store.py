@@ -39,7 +39,6 @@ from rlsar.inventory.records import (
 from rlsar.inventory.schema import MIGRATIONS, SCHEMA_V1, SCHEMA_VERSION, statements
 from rlsar.records.files import finite_or_none
 from rlsar.sar.localizer import TagEstimate
-from rlsar.session import StepEvent
 
 MOVED_MARGIN_M = 0.2  # [m] beyond the previous box, in any axis, a tag counts as moved
 DEFAULT_STORE = "default"  # the store and the track of a run that names none
@@ -361,26 +360,3 @@ def _place_filter(store: str | None, track: str | None, prefix: str) -> tuple[st
             clauses.append(f"{prefix}{column}=?")
             params.append(value)
     return (" WHERE " + " AND ".join(clauses) if clauses else ""), tuple(params)
-
-
-class InventoryRecorder:
-    """A session listener that writes every scan to the inventory as it arrives.
-
-    A write that fails (another writer held the lock past ``LOCK_WAIT_S``)
-    does not end the session: ``error`` keeps the one-line reason, nothing
-    more is written, and the session's own result is unaffected.
-    """
-
-    def __init__(self, inventory: Inventory, run_id: int) -> None:
-        self.inventory = inventory
-        self.run_id = run_id
-        self.error: str | None = None
-
-    def __call__(self, event: StepEvent) -> None:
-        """Store the scan's estimates."""
-        if self.error is not None:
-            return
-        try:
-            self.inventory.record(self.run_id, event.step, event.estimates)
-        except InputDataError as exc:
-            self.error = str(exc)
