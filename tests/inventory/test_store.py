@@ -279,6 +279,23 @@ def test_a_killed_run_keeps_the_tags_it_localized(inventory_target):
     assert placed["B"].localized and not placed["C"].localized
 
 
+def test_a_full_sqlite_disk_is_named_as_full_and_the_scan_waits(tmp_path):
+    """SQLite's own SQLITE_FULL (a page limit stands in for the disk): not "read-only"."""
+    inv = Inventory(tmp_path / "inv.sqlite")
+    run = inv.start_run("run")
+    recorder = InventoryRecorder(inv, run)
+    pages = inv.engine.db.execute("PRAGMA page_count").fetchone()[0]
+    inv.engine.db.execute(f"PRAGMA max_page_count = {pages}")
+    many = tuple(_estimate(f"E{k:04d}", 1.0) for k in range(400))
+    recorder(type("Event", (), {"step": 0, "estimates": many})())
+    assert "the disk is full" in recorder.error and "read-only" not in recorder.error
+    assert len(recorder.pending) == 1
+    inv.engine.db.execute("PRAGMA max_page_count = 1073741823")  # space again
+    recorder(type("Event", (), {"step": 1, "estimates": many})())
+    assert recorder.error is None and len(inv.history("E0000")) == 2
+    inv.close()
+
+
 def test_inventory_commands_read_a_postgresql_database(postgres_server, capsys):
     url = postgres_server.new_database()
     inv = Inventory(url)

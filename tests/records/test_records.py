@@ -221,3 +221,22 @@ def test_repeated_rows_are_dropped_whatever_their_order_and_distinct_ones_kept()
                                       np.full(5, 915e6))
     same, none = unique_times.drop_duplicates()
     assert same is unique_times and none == 0
+
+
+def test_a_full_disk_is_one_line_and_leaves_the_old_file_and_no_temporary(tmp_path, monkeypatch):
+    import errno
+    import os
+
+    import rlsar.records.files as files
+    from rlsar.records import write_json
+
+    target = tmp_path / "out.json"
+    target.write_text('{"old": true}\n')
+
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(files.os, "replace", full)
+    with pytest.raises(InputDataError, match=r"out.json: cannot write it \(the disk is full\)"):
+        write_json({"new": True}, target)
+    assert target.read_text() == '{"old": true}\n' and sorted(tmp_path.iterdir()) == [target]

@@ -110,7 +110,13 @@ class SqliteEngine:
     def locked(self, exc: Exception) -> str:
         """The one line for a write that failed: a read-only file or folder, or a lock held too long."""
         code = getattr(exc, "sqlite_errorname", "")
-        if code.startswith(("SQLITE_READONLY", "SQLITE_CANTOPEN", "SQLITE_PERM", "SQLITE_IOERR")):
+        if code.startswith("SQLITE_FULL"):
+            return (f"{self.where}: the inventory cannot be written: the disk is full ({exc}); "
+                    f"free space, or give --db a file on another disk, or --no-db")
+        if code.startswith("SQLITE_IOERR"):
+            return (f"{self.where}: the inventory could not be written: the disk failed the write "
+                    f"(full, or failing: {exc}); give --db a file on another disk, or --no-db")
+        if code.startswith(("SQLITE_READONLY", "SQLITE_CANTOPEN", "SQLITE_PERM")):
             return (f"{self.where}: the inventory cannot be written here: the file or its folder "
                     f"is read-only ({exc}); give --db a file you may write, or --no-db")
         if code.startswith(("SQLITE_BUSY", "SQLITE_LOCKED")) or not code:
@@ -128,14 +134,21 @@ class SqliteEngine:
             yield Tx(self.db.cursor(), "?")
             self.db.execute("COMMIT")
         except sqlite3.OperationalError as exc:
-            self.db.execute("ROLLBACK")
+            self._rollback()
             raise InputDataError(self.locked(exc)) from None
         except sqlite3.DatabaseError as exc:
-            self.db.execute("ROLLBACK")
+            self._rollback()
             raise InputDataError(f"{self.where}: not an rlsar inventory ({exc})") from None
         except BaseException:
-            self.db.execute("ROLLBACK")
+            self._rollback()
             raise
+
+    def _rollback(self) -> None:
+        """Undo the open transaction; one that a failed write already ended needs nothing."""
+        try:
+            self.db.execute("ROLLBACK")
+        except sqlite3.Error:
+            pass  # SQLite ends a transaction itself on a full disk or an I/O error
 
     @contextmanager
     def read(self) -> Iterator[Tx]:

@@ -35,17 +35,30 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     if path.exists() and not path.is_file() and not path.is_dir():
         yield from _through_special(path)
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        os.close(fd)
+        tmp = Path(tmp_name)
         yield tmp
         os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
+    except OSError as exc:  # a full disk, a read-only folder: one line, the old file as it was
+        raise InputDataError(f"{path}: cannot write it ({write_failure(exc)})") from None
     finally:
-        if tmp.exists():
+        if tmp is not None and tmp.exists():
             tmp.unlink()
+
+
+def write_failure(exc: OSError) -> str:
+    """Why a write failed, as a person would say it."""
+    import errno
+
+    reasons = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "over the disk quota",
+               errno.EROFS: "a read-only file system", errno.EACCES: "permission denied",
+               errno.EPERM: "permission denied"}
+    return reasons.get(exc.errno, exc.strerror or type(exc).__name__)
 
 
 def _through_special(path: Path) -> Iterator[Path]:
