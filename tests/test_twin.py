@@ -1,3 +1,4 @@
+import csv
 import json
 
 import numpy as np
@@ -67,6 +68,16 @@ def test_two_simulated_runs_with_one_tag_moved_flag_exactly_that_tag(tmp_path, c
     tags = {t["epc"]: t for t in json.loads((tmp_path / "tags.json").read_text())["tags"]}
     assert set(tags) == {"A1", "B2"} and tags["B2"]["moved"] and not tags["A1"]["moved"]
     assert tags["B2"]["last_seen_iso"].endswith("Z") and tags["A1"]["x"] is not None
+    assert main(["inventory", "export", "--stock", "--csv", str(tmp_path / "stock.csv"),
+                 "--db", str(db)]) == 0
+    with open(tmp_path / "stock.csv", newline="") as fh:
+        stock = {row["epc"]: row for row in csv.DictReader(fh)}
+    assert set(stock) == {"A1", "B2"} and stock["B2"]["state"] == "moved"
+    assert stock["A1"]["state"] == "localized" and stock["A1"]["last_heard"].endswith("Z")
+    assert abs(float(stock["B2"]["x"]) - 0.8) < 0.1  # where it is now, not where it was
+    assert main(["inventory", "export", "--csv", str(tmp_path / "none.csv"), "--track", "aisle-9",
+                 "--db", str(db)]) == 0
+    assert (tmp_path / "none.csv").read_text().count("\n") == 1  # the header: no run on that track
 
 
 def test_a_listed_tag_says_what_it_is_and_when_it_was_last_heard(tmp_path, capsys):

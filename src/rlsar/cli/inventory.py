@@ -121,19 +121,34 @@ def inventory_show(epc: str, db_path: str | None) -> None:
 
 
 @inventory.command("export")
-@click.option("--csv", "csv_out", required=True, help="CSV path, or - for stdout")
+@click.option("--csv", "csv_out", required=True, callback=output_file, help="CSV path, or - for stdout")
+@click.option("--stock", is_flag=True,
+              help="what is where now: one row per tag and track (item, position, region, state, "
+                   "when localized and last heard), instead of every estimate")
 @db_option
-def inventory_export(csv_out: str, db_path: str | None) -> None:
-    """Every stored estimate as CSV."""
+@_place
+def inventory_export(csv_out: str, stock: bool, db_path: str | None, store: str | None,
+                     track: str | None) -> None:
+    """Every stored estimate as CSV, or with --stock the current stock."""
     from rlsar.inventory import Inventory
+    from rlsar.inventory.records import iso_time, rounded_mm
+    from rlsar.inventory.store import write_csv
 
     inv = Inventory(db_path, readonly=True)
-    n = inv.export_csv(csv_out)
+    if stock:
+        tags = inv.tags(store, track)
+        rows = [[t.epc, t.label or "", t.store, t.track,
+                 "moved" if t.moved else ("localized" if t.localized else "seen"),
+                 *(rounded_mm(v) for v in (t.x, t.y, t.z, *t.region)),
+                 iso_time(t.converged_at), iso_time(t.last_seen)] for t in tags]
+        write_csv(csv_out, ["epc", "item", "store", "track", "state", "x", "y", "z", "region_cx",
+                            "region_cy", "region_cz", "localized_at", "last_heard"], rows)
+        n, what = len(rows), "tags"
+    else:
+        n, what = inv.export_csv(csv_out, store, track), "estimates"
     inv.close()
     if csv_out != "-":
-        click.echo(f"wrote {n} estimates to {csv_out}", err=True)
-
-
+        click.echo(f"wrote {n} {what} to {csv_out}", err=True)
 
 
 @inventory.command("ack")

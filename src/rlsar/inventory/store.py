@@ -37,7 +37,7 @@ from rlsar.inventory.records import (
     rounded_mm,
 )
 from rlsar.inventory.schema import MIGRATIONS, SCHEMA_V1, SCHEMA_VERSION, statements
-from rlsar.records.files import finite_or_none
+from rlsar.records.files import atomic_path, finite_or_none
 from rlsar.sar.localizer import TagEstimate
 
 MOVED_MARGIN_M = 0.2  # [m] beyond the previous box, in any axis, a tag counts as moved
@@ -324,27 +324,25 @@ class Inventory:
                  "total_distance_m", "all_converged", "settings", "furniture", "aborted")
         return [dict(zip(names, r, strict=True)) for r in rows]
 
-    def export_csv(self, out: str | Path) -> int:
-        """Write every estimate as CSV (``-`` for standard output); returns the row count."""
+    def export_csv(self, out: str | Path, store: str | None = None,
+                   track: str | None = None) -> int:
+        """Write every estimate (of ``store``/``track``) as CSV, ``-`` for standard output; row count."""
+        where, params = _place_filter(store, track, "r.")
         with self.engine.read() as tx:
             rows = tx.execute(
                 f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS)}, r.store, r.track, g.label "
-                f"FROM estimates e JOIN runs r ON r.id = e.run_id LEFT JOIN tags g ON g.epc = e.epc "
-                f"ORDER BY e.t, e.id")
+                f"FROM estimates e JOIN runs r ON r.id = e.run_id LEFT JOIN tags g ON g.epc = e.epc"
+                f"{where} ORDER BY e.t, e.id", params)
         at = ESTIMATE_COLUMNS.index("t")
-        fh = sys.stdout if str(out) == "-" else open(out, "w", newline="")
-        try:
-            writer = csv.writer(fh)
-            writer.writerow([*ESTIMATE_COLUMNS[:at + 1], "time", *ESTIMATE_COLUMNS[at + 1:], "store",
-                             "track", "label"])
-            for r in rows:
-                values = [rounded_mm(v) if name in LENGTH_COLUMNS else v
-                          for name, v in zip(ESTIMATE_COLUMNS, r, strict=False)]
-                writer.writerow([*values[:at + 1], iso_time(r[at]), *values[at + 1:],
-                                 *r[len(ESTIMATE_COLUMNS):]])
-        finally:
-            if fh is not sys.stdout:
-                fh.close()
+        header = [*ESTIMATE_COLUMNS[:at + 1], "time", *ESTIMATE_COLUMNS[at + 1:], "store", "track",
+                  "label"]
+        table = []
+        for r in rows:
+            values = [rounded_mm(v) if name in LENGTH_COLUMNS else v
+                      for name, v in zip(ESTIMATE_COLUMNS, r, strict=False)]
+            table.append([*values[:at + 1], iso_time(r[at]), *values[at + 1:],
+                          *r[len(ESTIMATE_COLUMNS):]])
+        write_csv(out, header, table)
         return len(rows)
 
     def close(self) -> None:
@@ -360,3 +358,16 @@ def _place_filter(store: str | None, track: str | None, prefix: str) -> tuple[st
             clauses.append(f"{prefix}{column}=?")
             params.append(value)
     return (" WHERE " + " AND ".join(clauses) if clauses else ""), tuple(params)
+
+
+def write_csv(out: str | Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    """A CSV table to ``out`` (``-``: standard output), a file written whole or not at all."""
+    if str(out) == "-":
+        writer = csv.writer(sys.stdout)
+        writer.writerow(header)
+        writer.writerows(rows)
+        return
+    with atomic_path(out) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(header)
+        writer.writerows(rows)
