@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -201,3 +202,26 @@ def test_a_detached_fork_scanning_a_model_leaves_the_session_as_it_was():
     assert session.estimates == reference.estimates
     for epc in scene.epcs:
         np.testing.assert_array_equal(session.localizer.hologram(epc), reference.localizer.hologram(epc))
+
+
+def test_simulate_killed_mid_run_leaves_its_recording_readable_up_to_the_last_scan(tmp_path):
+    """kill -9 after τ_init: the folder holds every scan so far, in the published formats (issue 38)."""
+    import signal
+
+    from rlsar.records import read_recording, read_trajectory
+
+    folder = tmp_path / "rec"
+    proc = subprocess.Popen([sys.executable, "-m", "rlsar.cli", "simulate", "--scene", "store",
+                             "--config", "thesis", "--planner", "lookahead", "--max-steps", "20",
+                             "--no-db", "--quiet", "--record", str(folder), "--json",
+                             str(tmp_path / "out.json")], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (folder / "trajectory.json").exists():  # written after the first scan
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=30)
+    log, _ = read_recording(folder)
+    moves = read_trajectory(folder / "trajectory.json")
+    assert len(log.reads) > 1000 and len(log.feedback) > 100 and len(moves) >= 5  # τ_init at least
+    assert (folder / "scene.json").exists() and not (tmp_path / "out.json").exists()

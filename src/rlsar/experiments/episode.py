@@ -12,7 +12,7 @@ import numpy as np
 
 from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.planning.registry import make_planner
-from rlsar.records import Scene, write_scan_dir
+from rlsar.records import LiveRecording, Scene
 from rlsar.sar.localizer import TagEstimate
 from rlsar.session import Listener, Session, SessionResult
 from rlsar.sim.scanner import SimScanner
@@ -96,6 +96,10 @@ def run_episode(
     scanner_seed, planner_seed = np.random.SeedSequence(seed).spawn(2)
     scanner = SimScanner(scene, settings, rng=np.random.default_rng(scanner_seed))
     with contextlib.ExitStack() as stack:
+        if record is not None:  # written scan by scan: a killed run keeps what it flew
+            recording = LiveRecording(record, scene)
+            stack.callback(recording.close)
+            listeners = [*listeners, recording]
         localizer = None
         if fan_out > 1 or ray_address is not None:
             from rlsar.fanout import FannedLocalizer
@@ -103,13 +107,10 @@ def run_episode(
             localizer = stack.enter_context(FannedLocalizer(settings, scene.epcs, fan_out,
                                                             ray_address=ray_address))
         session = Session(scanner, settings, targets=scene.epcs, max_steps=max_steps,
-                          listeners=listeners, keep_events=keep_events or record is not None,
-                          localizer=localizer)
+                          listeners=listeners, keep_events=keep_events, localizer=localizer)
         if session_hook is not None:
             session_hook(session)
         result = session.run(planner, rng=np.random.default_rng(planner_seed))
-    if record is not None:
-        write_scan_dir(record, result.log(), result.trajectory(), scene)
     return Episode(planner_name, seed, scene, settings, result)
 
 

@@ -65,6 +65,38 @@ class LogAppender:
             fh.close()
 
 
+class LiveRecording:
+    """A session listener that writes its recording folder scan by scan (``simulate --record``).
+
+    After each scan the folder holds every read and position report so far and
+    the moves flown (``trajectory.json``), so a killed run leaves its folder
+    readable up to its last scan. A folder that held an older recording is
+    started afresh.
+    """
+
+    def __init__(self, directory: str | Path, scene: Scene | None = None) -> None:
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        for name in ("measurements.csv", "feedback.csv", "trajectory.json", "scene.json"):
+            (self.directory / name).unlink(missing_ok=True)
+        if scene is not None:
+            write_scene(scene, self.directory / "scene.json")
+        self._log = LogAppender(self.directory)
+        self._moves: list[Move] = []
+
+    def __call__(self, event) -> None:
+        """Append one scan (a :class:`rlsar.session.StepEvent`)."""
+        fb = event.log.feedback
+        self._log.feedback(list(zip(fb.t.tolist(), fb.x.tolist(), fb.y.tolist(), strict=True)))
+        self._log.reads(event.log.reads)
+        self._moves.extend(event.trajectory)
+        write_trajectory(self._moves, self.directory / "trajectory.json")
+
+    def close(self) -> None:
+        """Close the tables."""
+        self._log.close()
+
+
 def write_scan_dir(
     directory: str | Path,
     log: ScanLog,
