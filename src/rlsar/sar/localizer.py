@@ -83,6 +83,7 @@ class Localizer:
         # targets sharing [sar] refine_cache_mb (None: this localizer's own open targets); a
         # fanned-out session's shards are told the whole session's count
         self.cache_sharers: int | None = None
+        self._sharers = 1  # the count in force for this estimates() call
         for epc in targets or ():
             self._state(epc)
 
@@ -232,6 +233,7 @@ class Localizer:
         table is usable each tag is localized again with all its reads in one
         coherent sum (``TagEstimate.combine`` says which).
         """
+        self._sharers = self.cache_sharers or sum(not s.frozen for s in self._tags.values())
         plain = [self._estimate(epc, state) for epc, state in self._tags.items()]
         if self.settings.sar.combine != "coherent":
             return plain
@@ -341,8 +343,7 @@ class Localizer:
         """
         keep = rotation is None and self.settings.sar.combine == "coherent"
         refined = self._refiner.refine(state.refine_clusters, centres, rotation, keep)
-        sharers = self.cache_sharers or sum(not s.frozen for s in self._tags.values())
-        if state.fine_bytes() > self.settings.sar.refine_cache_mb * 2**20 / max(1, sharers):
+        if state.fine_bytes() > self.settings.sar.refine_cache_mb * 2**20 / max(1, self._sharers):
             for c in state.refine_clusters:  # past its share of the cache: summed again next time
                 c.fine.clear()
         if refined.phasors is not None:
