@@ -296,7 +296,8 @@ def test_the_page_in_a_real_browser_on_a_desktop_and_a_phone(tmp_path):
             phone.goto(url + "/")
             phone.wait_for_selector("body[data-ready=yes]", timeout=20_000)
             assert phone.evaluate("document.documentElement.scrollWidth") <= 375  # no sideways scroll
-            assert phone.locator("#map").bounding_box()["width"] <= 375
+            box = phone.locator("#map").bounding_box()
+            assert box["x"] >= 0 and box["x"] + box["width"] <= 375  # the whole track in view
             assert phone.locator("#map g.tag text.label").count() == 3
             phone.locator("#map g.tag[data-epc=C3] circle.touch").tap()
             phone.wait_for_selector("#card:not([hidden])", timeout=5_000)
