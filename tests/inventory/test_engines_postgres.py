@@ -122,3 +122,53 @@ def test_a_server_restarted_mid_run_loses_no_scan_of_it(own_server, capfd):
     assert [t.epc for t in inv.tags() if t.localized] == ["A"]
     inv.close()
     assert "Traceback" not in capfd.readouterr().err
+
+
+@pytest.mark.parametrize("tries", [4, 1])
+def test_a_write_chosen_as_a_deadlocks_victim_is_run_again_and_named_if_it_fails(
+        postgres_server, monkeypatch, tries):
+    """A real deadlock against another client; PostgreSQL rolls the inventory's write back."""
+    import threading
+
+    import psycopg
+
+    from rlsar.inventory import engines
+    from tests.inventory.test_store import _estimate
+
+    monkeypatch.setattr(engines, "CONFLICT_TRIES", tries)
+    url = postgres_server.new_database()
+    inv = Inventory(url)
+    run = inv.start_run("run")
+    inv.record(run, 0, [_estimate("A", 1.0, converged=False)])
+    other = psycopg.connect(url)
+    other.execute("SET deadlock_timeout = '20s'")  # the inventory's backend detects it first
+    other.execute("UPDATE placements SET last_run = last_run WHERE epc = 'A'")
+    outcome: list = []
+
+    def write():  # locks tags 'A', then waits for placements 'A', which the other client holds
+        try:
+            inv.record(run, 1, [_estimate("A", 1.0, converged=False)])
+            outcome.append("written")
+        except InputDataError as exc:
+            outcome.append(str(exc))
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    watch = psycopg.connect(url, autocommit=True)
+    deadline = time.monotonic() + 10
+    while not watch.execute("SELECT count(*) FROM pg_stat_activity WHERE wait_event_type = 'Lock'"
+                            ).fetchone()[0]:
+        assert time.monotonic() < deadline, "the write never waited for the other client"
+        time.sleep(0.05)
+    other.execute("UPDATE tags SET label = label WHERE epc = 'A'")  # the cycle: PostgreSQL ends it
+    other.commit()
+    writer.join(timeout=30)
+    watch.close()
+    other.close()
+    steps = sorted(r["step"] for r in inv.history("A"))
+    inv.close()
+    if tries > 1:
+        assert outcome == ["written"] and steps == [0, 1]
+    else:
+        assert "a deadlock with another writer" in outcome[0] and "tried 1 times" in outcome[0]
+        assert "lost the PostgreSQL" not in outcome[0] and steps == [0]

@@ -44,7 +44,11 @@ def test_round_trip_moved_flag_history_and_export(inventory_target, tmp_path):
     assert [h["step"] for h in hist] == [0, 1] and [h["converged"] for h in hist] == [0, 1]
     assert {h["track"] for h in hist} == {"aisle-3"}  # finish_run alone stores no estimates
     assert {h["store"] for h in hist} == {"store-7"}  # one word for the store, everywhere
-    assert inv.export_csv(tmp_path / "e.csv") == 4
+    from rlsar.inventory.export import estimate_rows, write_csv
+
+    header, table = estimate_rows(inv)
+    assert len(table) == 4
+    write_csv(tmp_path / "e.csv", header, table)
     import csv
 
     with open(tmp_path / "e.csv", newline="") as fh:
@@ -529,3 +533,54 @@ def test_the_change_stamp_moves_with_every_scan_run_and_move(inventory_target):
     stamps.append(inv.change_stamp())
     assert len(set(stamps)) == len(stamps) and inv.change_stamp() == stamps[-1]
     inv.close()
+
+
+def test_an_item_the_tracks_latest_runs_did_not_hear_is_missing_and_listed_first(inventory_target,
+                                                                                 tmp_path, capsys):
+    """Missing: localized on a track before, not heard by its latest complete runs."""
+    import csv
+    import json
+
+    inv = Inventory(inventory_target)
+
+    def run(estimates, track="aisle-3", aborted=None):
+        run_id = inv.start_run("simulate", store="store-7", track=track)
+        inv.record(run_id, 0, estimates)
+        inv.finish_run(run_id, estimates, aborted=aborted)
+
+    def states(**kwargs):
+        return {(t.epc, t.track): t.state for t in inv.tags(**kwargs)}
+
+    run([_estimate("A", 1.0), _estimate("B", 2.0), _estimate("S", 2.5, converged=False)])
+    assert states() == {("A", "aisle-3"): "localized", ("B", "aisle-3"): "localized",
+                        ("S", "aisle-3"): "seen"}
+    run([_estimate("A", 1.0)])  # B was taken away; S, never localized, is not missing
+    assert states() == {("A", "aisle-3"): "localized", ("B", "aisle-3"): "missing",
+                        ("S", "aisle-3"): "seen"}
+    assert states(missing_after=2)[("B", "aisle-3")] == "localized"  # one run may miss a tag
+    run([], aborted="the edge fell silent")  # a run cut short proves nothing about B or A
+    run([_estimate("B", 2.0)], track="aisle-4")  # B heard on another track: missing on this one
+    assert states()[("A", "aisle-3")] == "localized"
+    assert states()[("B", "aisle-3")] == "missing" and states()[("B", "aisle-4")] == "localized"
+    run([_estimate("A", 1.0)])
+    assert states(missing_after=2)[("B", "aisle-3")] == "missing"
+    inv.close()
+    # the command line: missing items first, the state and the last heard time in the JSON too
+    assert main(["inventory", "list", "--db", inventory_target, "--track", "aisle-3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1].split()[:2] == ["B", "-"] and "MISSING" in lines[1] and " ago" in lines[1]
+    assert main(["inventory", "list", "--db", inventory_target, "--json", "-"]) == 0
+    listed = {(t["epc"], t["track"]): t for t in json.loads(capsys.readouterr().out)["tags"]}
+    assert listed[("B", "aisle-3")]["state"] == "missing" and listed[("B", "aisle-3")]["missing"]
+    assert listed[("B", "aisle-3")]["last_heard_iso"].endswith("Z")
+    assert main(["inventory", "list", "--db", inventory_target, "--json", "-",
+                 "--missing-after", "3"]) == 0
+    assert json.loads(capsys.readouterr().out)["tags"][1]["state"] == "localized"
+    out = tmp_path / "stock.csv"
+    assert main(["inventory", "export", "--current", "--csv", str(out), "--db", inventory_target,
+                 "--store", "store-7", "--track", "aisle-3"]) == 0
+    with open(out, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["epc"], r["state"]) for r in rows] == [("B", "missing"), ("A", "localized"),
+                                                      ("S", "seen")]
+    assert rows[0]["x"] == "2.0" and rows[0]["last_heard"].endswith("Z")

@@ -1,5 +1,6 @@
 """``rlsar inventory serve``: the JSON API, the token beyond loopback, and the page in a real browser."""
 
+import re
 import shutil
 import socket
 import subprocess
@@ -23,6 +24,8 @@ AFTER = Scene((SceneTag("A1", 1.2, 0.8, 0.6), SceneTag("B2", 0.8, 1.6, 0.2)), ex
               furniture=FURNITURE)
 LATER = Scene((*AFTER.tags, SceneTag("C3", 2.2, 0.5, 0.3)), extra={"items": ITEMS},
               furniture=FURNITURE)  # a new item arrives while the map is open
+GONE = Scene((LATER.tags[1], SceneTag("C3", 2.0, 1.3, 0.6)), extra={"items": ITEMS},
+             furniture=FURNITURE)  # the sweater is taken away, the umbrella put on shelf-b
 
 
 def _two_runs(folder, db):
@@ -35,12 +38,16 @@ def _two_runs(folder, db):
     return db
 
 
-def _run(folder, db, name, scene):
-    """One simulated run of ``scene`` on store-7 / aisle-3 into ``db``."""
+def _run(folder, db, name, scene, track=None):
+    """One simulated run of ``scene`` on store-7 / aisle-3 (or ``track``) into ``db``."""
     write_scene(scene, folder / f"{name}.json")
+    config = folder / "site.toml"
+    if track is not None:
+        config = folder / f"{track}.toml"
+        config.write_text((folder / "site.toml").read_text().replace('"aisle-3"', f'"{track}"'))
     assert main(["simulate", "--scene", str(folder / f"{name}.json"), "--planner", "greedy",
                  "--seed", "1", "--max-steps", "6", "--db", str(db), "--quiet",
-                 "--config", str(folder / "site.toml"),
+                 "--config", str(config),
                  "--json", str(folder / f"{name}.out.json")]) == 0
 
 
@@ -71,6 +78,8 @@ def test_the_api_serves_sites_tags_search_history_and_moved(inventory_db):
         assert (site["store"], site["track"], site["runs"]) == ("store-7", "aisle-3", 2)
         tags = {t["epc"]: t for t in client.get("/api/tags?store=store-7&track=aisle-3").json()}
         assert set(tags) == {"A1", "B2"} and tags["A1"]["label"] == "sweater"
+        assert tags["A1"]["on"] == "front table" and tags["B2"]["on"] is None  # B2 left shelf-b
+        assert (tags["A1"]["state"], tags["B2"]["state"]) == ("localized", "moved")
         assert tags["B2"]["localized"] and abs(tags["B2"]["x"] - 0.8) < 0.3
         assert [t["epc"] for t in client.get("/api/tags?q=shoe").json()] == ["B2"]  # by label
         assert [t["epc"] for t in client.get("/api/tags?q=a1").json()] == ["A1"]  # by EPC
@@ -84,6 +93,14 @@ def test_the_api_serves_sites_tags_search_history_and_moved(inventory_db):
         assert len({h["run_id"] for h in history}) == 2
         assert client.get("/api/tags/NOPE").status_code == 404
         assert all(r["finished"] for r in client.get("/api/runs").json())
+        stock = client.get("/api/stock.csv?store=store-7&track=aisle-3")
+        assert stock.headers["content-type"].startswith("text/csv")
+        assert 'filename="stock-store-7-aisle-3.csv"' in stock.headers["content-disposition"]
+        lines = stock.text.splitlines()
+        assert lines[0].startswith("epc,item,store,track,state,on,x,y,z")
+        assert [line.split(",")[:5] for line in lines[1:]] == [  # moved first, then by item
+            ["B2", "shoebox", "store-7", "aisle-3", "moved"],
+            ["A1", "sweater", "store-7", "aisle-3", "localized"]]
     inv.close()
 
 
@@ -264,7 +281,6 @@ def test_the_page_in_a_real_browser_on_a_desktop_and_a_phone(tmp_path):
             assert page.locator("#map g.move[data-epc=B2] line").count() == 1
             assert page.locator("#moved li").all_inner_texts()[0].startswith("shoebox (B2): from (")
             assert "GMT+9" in page.inner_text("#moved")  # the store's time zone, Asia/Tokyo
-            _screenshot(page, tmp_path, "map-desktop")
             # search, then a tap shows the tag and where each run left it
             page.fill("#search", "sweat")
             page.wait_for_selector("#results li[data-epc=A1]", timeout=10_000)
@@ -302,7 +318,45 @@ def test_the_page_in_a_real_browser_on_a_desktop_and_a_phone(tmp_path):
             phone.locator("#map g.tag[data-epc=C3] circle.touch").tap()
             phone.wait_for_selector("#card:not([hidden])", timeout=5_000)
             assert "umbrella (C3)" in phone.inner_text("#card")
+            # at 375 px the search's results sit directly under the search box
+            phone.fill("#search", "umbr")
+            phone.wait_for_selector("#results li[data-epc=C3]", timeout=10_000)
+            search_box = phone.locator("#search").bounding_box()
+            gap = phone.locator("#results li").first.bounding_box()["y"] - search_box["y"]
+            assert 0 < gap < 200, gap
+            phone.fill("#search", "")
+            # the sweater is taken away: the next run misses it; it is listed first, in its colour
+            _run(tmp_path, db, "gone", GONE)
+            page.wait_for_selector("#map g.tag.missing[data-epc=A1]", timeout=8_000)
+            assert page.locator("#missing li").first.inner_text().startswith("sweater (A1): last at (")
+            assert page.inner_text("#missing-count") == "(1)" and "1 missing" in page.inner_text("#status")
+            assert page.locator("#stock-table tbody tr").first.get_attribute("data-epc") == "A1"
+            assert page.locator("#map g.tag.moved").get_attribute("data-epc") == "C3"
+            page.locator("#missing li[data-epc=A1]").click()
+            page.wait_for_selector("#card:not([hidden])", timeout=5_000)
+            card = page.inner_text("#card")
+            assert "Missing:" in card and "on front table" in card, card
+            assert re.search(r"Last heard \d+ (s|min) ago", card), card
+            _screenshot(page, tmp_path, "map-desktop")
+            phone.wait_for_selector("#map g.tag.missing[data-epc=A1]", timeout=8_000)
             _screenshot(phone, tmp_path, "map-phone")
+            # paper: no dark header and no controls, and every item listed
+            page.emulate_media(media="print")
+            assert page.evaluate("getComputedStyle(document.querySelector('header')).backgroundColor"
+                                 ) == "rgba(0, 0, 0, 0)"
+            assert not page.locator("#search").is_visible() and not page.locator("#site").is_visible()
+            assert page.locator("#stock-table tbody tr").count() == 3
+            assert page.locator("#stock-table").is_visible() and page.locator("#map").is_visible()
+            page.emulate_media(media="screen")
+            # another track: the header counts the track chosen, not the first one
+            _run(tmp_path, db, "other", Scene((SceneTag("D4", 1.5, 1.0, 0.4),)), track="aisle-4")
+            page.wait_for_selector("#site option:nth-child(2)", state="attached", timeout=8_000)
+            page.select_option("#site", label="store-7 / aisle-4")
+            page.wait_for_selector("#map g.tag[data-epc=D4]", timeout=8_000)
+            assert page.inner_text("#status").startswith("1 tag here"), page.inner_text("#status")
+            page.select_option("#site", label="store-7 / aisle-3")
+            page.wait_for_selector("#map g.tag[data-epc=A1]", timeout=8_000)
+            assert page.inner_text("#status").startswith("3 tags here · 1 missing")
             assert errors == []
             # the token page, then the token once
             refused = page.goto(guarded_url + "/")

@@ -10,6 +10,7 @@ import click
 
 from rlsar.cli.common import cli, db_option, output_file
 from rlsar.errors import InputDataError
+from rlsar.inventory.records import MISSING_AFTER_RUNS
 
 
 @cli.group()
@@ -28,6 +29,9 @@ def _position(values) -> list[str]:
 
 place_options = [click.option("--store", help="only this store (its [site] store name)"),
                  click.option("--track", help="only this track within the store")]
+missing_option = click.option(
+    "--missing-after", type=click.IntRange(min=1), default=MISSING_AFTER_RUNS, show_default=True,
+    help="a localized tag that this many of its track's latest complete runs did not hear is missing")
 
 
 def _place(fn):
@@ -39,17 +43,22 @@ def _place(fn):
 @inventory.command("list")
 @db_option
 @_place
+@missing_option
 @click.option("--json", "json_out", callback=output_file,
               help="write the tags as JSON (the map's /api/tags form) to PATH, or - for stdout")
-def inventory_list(db_path: str | None, store: str | None, track: str | None,
+def inventory_list(db_path: str | None, store: str | None, track: str | None, missing_after: int,
                    json_out: str | None) -> None:
-    """Every tag on every track: its item, latest position there [m] and when it was last heard."""
+    """Every tag on every track: its item, state, latest position there [m] and when last heard.
+
+    Missing items come first: localized on a track before, not heard in its latest runs.
+    """
     from rlsar.inventory import Inventory
-    from rlsar.inventory.records import tag_json
+    from rlsar.inventory.records import STATES, tag_json
     from rlsar.records import write_json
 
     inv = Inventory(db_path, readonly=True)
-    tags = inv.tags(store, track)
+    tags = sorted(inv.tags(store, track, missing_after=missing_after),
+                  key=lambda t: STATES.index(t.state))
     inv.close()
     if json_out is not None:
         write_json({"tags": [tag_json(t) for t in tags]}, json_out)
@@ -60,7 +69,7 @@ def inventory_list(db_path: str | None, store: str | None, track: str | None,
                f"{'localized at':<21}{'last heard':<14}store / track")
     for t in tags:
         pos = _position((t.x, t.y, t.z))
-        state = "MOVED" if t.moved else ("localized" if t.localized else "seen")
+        state = t.state.upper() if t.state in ("missing", "moved") else t.state
         click.echo(f"{t.epc:<26}{t.label or '-':<{width + 2}}{pos[0]:>7}{pos[1]:>7}{pos[2]:>7}  "
                    f"{state:<11}{_when(t.converged_at):<21}{ago(t.last_seen, now):<14}"
                    f"{t.store} / {t.track}")
@@ -122,33 +131,30 @@ def inventory_show(epc: str, db_path: str | None) -> None:
 
 @inventory.command("export")
 @click.option("--csv", "csv_out", required=True, callback=output_file, help="CSV path, or - for stdout")
-@click.option("--stock", is_flag=True,
-              help="what is where now: one row per tag and track (item, position, region, state, "
-                   "when localized and last heard), instead of every estimate")
+@click.option("--current", "--stock", "current", is_flag=True,
+              help="what is where now: one row per tag and track (item, state, furniture it lies "
+                   "on, position, region, when localized and last heard), missing items first, "
+                   "instead of every estimate")
 @db_option
 @_place
-def inventory_export(csv_out: str, stock: bool, db_path: str | None, store: str | None,
-                     track: str | None) -> None:
-    """Every stored estimate as CSV, or with --stock the current stock."""
+@missing_option
+def inventory_export(csv_out: str, current: bool, db_path: str | None, store: str | None,
+                     track: str | None, missing_after: int) -> None:
+    """Every stored estimate as CSV, or with --current the current stock."""
     from rlsar.inventory import Inventory
-    from rlsar.inventory.records import iso_time, rounded_mm
-    from rlsar.inventory.store import write_csv
+    from rlsar.inventory.export import STOCK_HEADER, estimate_rows, stock_rows, write_csv
 
     inv = Inventory(db_path, readonly=True)
-    if stock:
-        tags = inv.tags(store, track)
-        rows = [[t.epc, t.label or "", t.store, t.track,
-                 "moved" if t.moved else ("localized" if t.localized else "seen"),
-                 *(rounded_mm(v) for v in (t.x, t.y, t.z, *t.region)),
-                 iso_time(t.converged_at), iso_time(t.last_seen)] for t in tags]
-        write_csv(csv_out, ["epc", "item", "store", "track", "state", "x", "y", "z", "region_cx",
-                            "region_cy", "region_cz", "localized_at", "last_heard"], rows)
-        n, what = len(rows), "tags"
+    if current:
+        header, rows = list(STOCK_HEADER), stock_rows(inv.tags(store, track,
+                                                              missing_after=missing_after))
+        what = "tags"
     else:
-        n, what = inv.export_csv(csv_out, store, track), "estimates"
+        (header, rows), what = estimate_rows(inv, store, track), "estimates"
     inv.close()
+    write_csv(csv_out, header, rows)
     if csv_out != "-":
-        click.echo(f"wrote {n} {what} to {csv_out}", err=True)
+        click.echo(f"wrote {len(rows)} {what} to {csv_out}", err=True)
 
 
 @inventory.command("ack")
@@ -179,7 +185,9 @@ def inventory_ack(epcs: tuple[str, ...], db_path: str | None, store: str | None,
 @click.option("--bind", default="127.0.0.1:8000", show_default=True, help="HOST:PORT to listen on")
 @click.option("--token-file", type=click.Path(path_type=Path),
               help="a file holding the token every request must carry; required beyond loopback")
-def inventory_serve(db_path: str | None, bind: str, token_file: Path | None) -> None:
+@missing_option
+def inventory_serve(db_path: str | None, bind: str, token_file: Path | None,
+                    missing_after: int) -> None:
     """The web map of the inventory for the shop floor, with a JSON API under /api/."""
     from rlsar.inventory import Inventory, default_path, is_postgres_url
     from rlsar.inventory.web import read_token, serve
@@ -208,6 +216,6 @@ def inventory_serve(db_path: str | None, bind: str, token_file: Path | None) -> 
     click.echo(f"rlsar inventory: serving http://{bind}/ ({mode}"
                f"{'token required' if token else 'no token'})", err=True)
     try:
-        serve(inv, host, int(port_text), token=token)
+        serve(inv, host, int(port_text), token=token, missing_after=missing_after)
     finally:
         inv.close()

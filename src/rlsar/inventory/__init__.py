@@ -3,7 +3,7 @@
 :mod:`.store` is the inventory itself, :mod:`.records` what it hands out (a tag on
 a track, a move), :mod:`.engines` the two databases,
 :mod:`.schema` the tables and migrations, :mod:`.recorder` the session listener that
-writes each scan, :mod:`.web` the map for the shop floor.
+writes each scan, :mod:`.export` the CSV exports, :mod:`.web` the map for the shop floor.
 """
 
 from rlsar.inventory.engines import LOCK_WAIT_S, is_postgres_url

@@ -10,6 +10,7 @@ at once on either engine.
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import sqlite3
@@ -27,6 +28,26 @@ CONNECT_WAIT_S = 3.0  # [s] a PostgreSQL server that does not answer within this
 DOWN_RETRY_S = 5.0  # [s] after a lost server, reads fail at once for this long unless it is back
 POOL_SIZE = 4  # connections a process keeps to PostgreSQL
 SCHEMA_LOCK_KEY = 7_143_311  # the advisory lock that serialises schema changes on PostgreSQL
+CONFLICT_TRIES = 4  # a write that PostgreSQL chose as a deadlock's victim is run this many times
+
+
+class WriteConflict(InputDataError):
+    """PostgreSQL rolled a write back to break a deadlock (or a serialization failure): run it again."""
+
+
+def retried_on_conflict(method):
+    """Run an inventory write again, whole, when the server rolled it back to break a deadlock."""
+    @functools.wraps(method)
+    def again(self, *args, **kwargs):
+        for attempt in range(CONFLICT_TRIES):
+            try:
+                return method(self, *args, **kwargs)
+            except WriteConflict as exc:
+                if attempt == CONFLICT_TRIES - 1:
+                    raise WriteConflict(f"{exc} (tried {CONFLICT_TRIES} times)") from None
+                time.sleep(0.05 * (attempt + 1))
+        raise AssertionError("unreachable")
+    return again
 
 
 class Tx:
@@ -233,6 +254,9 @@ class PostgresEngine:
             self._down_at = None
         except psycopg.errors.LockNotAvailable as exc:
             raise InputDataError(self.locked(exc)) from None
+        except (psycopg.errors.DeadlockDetected, psycopg.errors.SerializationFailure) as exc:
+            raise WriteConflict(f"{self.where}: a deadlock with another writer, rolled back by "
+                                f"the server ({_first_line(exc)})") from None
         except psycopg.OperationalError as exc:
             self._down_at = time.monotonic()
             raise InputDataError(f"{self.where}: lost the PostgreSQL inventory ({_first_line(exc)})"

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 from rlsar.errors import InputDataError
 from rlsar.inventory.store import Inventory
-from rlsar.sar.estimate import TagEstimate
-from rlsar.session import StepEvent
+
+if TYPE_CHECKING:  # the inventory commands load neither the localizer nor the session
+    from rlsar.sar.estimate import TagEstimate
+    from rlsar.session import StepEvent
 
 FLUSH_WAIT_S = 10.0  # [s] how long the run's end waits for a lost server to come back
 

@@ -9,6 +9,9 @@ from typing import Any
 
 LENGTH_COLUMNS = frozenset(("x", "y", "z", "cx", "cy", "cz", "region_cx", "region_cy", "region_cz"))
 MM_DIGITS = 3  # [m] positions and sizes are given to the millimetre in the API and the export
+MISSING_AFTER_RUNS = 1  # a localized tag not heard in this many of its track's latest runs is missing
+ON_FURNITURE_MARGIN_M = 0.05  # [m] a tag this far outside a box's footprint still lies on it
+STATES = ("missing", "moved", "localized", "seen")  # the order a store wants them in
 
 
 def rounded_mm(value: float | None) -> float | None:
@@ -70,6 +73,17 @@ class TagRecord:
     label: str | None = None
     first_seen: float | None = None
     move: MoveRecord | None = None
+    missing: bool = False
+    on: str | None = None
+
+    @property
+    def state(self) -> str:
+        """One word for the tag here: missing, moved, localized or seen (heard, never localized)."""
+        if self.missing:
+            return "missing"
+        if self.moved:
+            return "moved"
+        return "localized" if self.localized else "seen"
 
     @property
     def moved(self) -> bool:
@@ -88,12 +102,34 @@ def tag_json(t: TagRecord) -> dict[str, Any]:
     return {"epc": t.epc, "label": t.label, "x": rounded_mm(t.x), "y": rounded_mm(t.y),
             "z": rounded_mm(t.z), "region": [rounded_mm(v) for v in region],
             "interval": [rounded_mm(v) for v in (t.cx, t.cy, t.cz)],
-            "localized": t.localized, "converged_at": t.converged_at,
+            "state": t.state, "on": t.on, "localized": t.localized, "missing": t.missing,
+            "converged_at": t.converged_at,
             "converged_at_iso": iso_time(t.converged_at), "moved": t.moved,
             "move": move_json(t.move) if t.move is not None else None,
             "first_seen": t.first_seen, "first_seen_iso": iso_time(t.first_seen),
             "last_seen": t.last_seen, "last_seen_iso": iso_time(t.last_seen),
-            "store": t.store, "track": t.track}
+            "last_heard_iso": iso_time(t.last_seen), "store": t.store, "track": t.track}
+
+
+def furniture_under(x: float | None, y: float | None,
+                    furniture: Sequence[dict[str, Any]]) -> str | None:
+    """The name of the furniture a position lies on (the smallest footprint holding it), if any.
+
+    A footprint counts ``ON_FURNITURE_MARGIN_M`` wider on each side: a tag on
+    a shelf's front edge is localized a few centimetres off it.
+    """
+    if x is None or y is None:
+        return None
+    best: tuple[float, str] | None = None
+    for box in furniture:
+        (x0, x1), (y0, y1) = box["x"], box["y"]
+        m = ON_FURNITURE_MARGIN_M
+        if x0 - m <= x <= x1 + m and y0 - m <= y <= y1 + m:
+            area = (x1 - x0) * (y1 - y0)
+            name = box.get("name") or box.get("kind")
+            if name and (best is None or area < best[0]):
+                best = (area, str(name))
+    return None if best is None else best[1]
 
 
 def move_json(m: MoveRecord) -> dict[str, Any]:

@@ -9,36 +9,42 @@ that heard a tag but never localized it lists it without a position. A tag
 whose new converged estimate lies outside its previous region on that track
 (the box that holds the tag, :mod:`rlsar.sar.confidence`) by more than
 ``MOVED_MARGIN_M`` has *moved*: an event with both places that stays open until
-a later run confirms the new place or someone acknowledges it. ``cx``, ``cy``,
+a later run confirms the new place or someone acknowledges it. A localized tag
+that the track's latest complete runs did not hear is *missing*. ``cx``, ``cy``,
 ``cz`` keep the thesis' interval beside the region. The schema carries a version; older
 databases are migrated on open, newer ones are refused.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import os
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rlsar.errors import InputDataError
-from rlsar.inventory.engines import PostgresEngine, SqliteEngine, Tx, is_postgres_url
+from rlsar.inventory.engines import (
+    PostgresEngine,
+    SqliteEngine,
+    Tx,
+    is_postgres_url,
+    retried_on_conflict,
+)
 from rlsar.inventory.records import (
-    LENGTH_COLUMNS,
+    MISSING_AFTER_RUNS,
     MOVE_COLUMNS,
     MoveRecord,
     TagRecord,
-    iso_time,
+    furniture_under,
     move_from_row,
-    rounded_mm,
 )
 from rlsar.inventory.schema import MIGRATIONS, SCHEMA_V1, SCHEMA_VERSION, statements
-from rlsar.records.files import atomic_path, finite_or_none
-from rlsar.sar.localizer import TagEstimate
+from rlsar.records.files import finite_or_none
+
+if TYPE_CHECKING:  # the inventory commands load no localizer
+    from rlsar.sar.estimate import TagEstimate
 
 MOVED_MARGIN_M = 0.2  # [m] beyond the previous box, in any axis, a tag counts as moved
 DEFAULT_STORE = "default"  # the store and the track of a run that names none
@@ -132,6 +138,7 @@ class Inventory:
         with self.engine.read() as tx:
             return self._stored_version(tx)
 
+    @retried_on_conflict
     def start_run(self, command: str, *, planner: str | None = None, source: str | None = None,
                   settings: dict[str, Any] | None = None, store: str = DEFAULT_STORE,
                   track: str = DEFAULT_STORE, labels: dict[str, str] | None = None,
@@ -151,6 +158,7 @@ class Inventory:
         self._labels[run_id] = dict(labels or {})
         return run_id
 
+    @retried_on_conflict
     def record(self, run_id: int, step: int, estimates: Sequence[TagEstimate],
                t: float | None = None) -> None:
         """Store one scan's estimates, committed at once; the tags that converged are placed."""
@@ -177,6 +185,7 @@ class Inventory:
                 [(store, track, epc, now, now, run_id) for epc in epcs])
             self._place(tx, run_id, store, track, estimates, now)  # kept if the run is killed
 
+    @retried_on_conflict
     def finish_run(self, run_id: int, estimates: Sequence[TagEstimate], *,
                    total_distance_m: float | None = None, all_converged: bool | None = None,
                    margin_m: float = MOVED_MARGIN_M, aborted: str | None = None) -> list[str]:
@@ -248,13 +257,14 @@ class Inventory:
                 (*e.position, *(finite_or_none(v) for v in e.interval),
                  *(finite_or_none(v) for v in e.region), now, run_id, *place))
 
+    @retried_on_conflict
     def acknowledge(self, epcs: Sequence[str], store: str | None = None,
                     track: str | None = None) -> list[str]:
         """Clear the open moves of these tags (someone has seen them); returns the EPCs cleared.
 
         ``store`` and ``track`` limit it to one track's moves.
         """
-        where, params = _place_filter(store, track, "")
+        where, params = place_filter(store, track, "")
         now = time.time()
         cleared: list[str] = []
         with self.engine.write() as tx:
@@ -268,23 +278,60 @@ class Inventory:
                     cleared.append(epc)
         return cleared
 
-    def tags(self, store: str | None = None, track: str | None = None) -> list[TagRecord]:
-        """Every tag on every track (or on ``store``/``track``), by EPC, store and track."""
-        where, params = _place_filter(store, track, "p.")
+    def tags(self, store: str | None = None, track: str | None = None, *,
+             missing_after: int = MISSING_AFTER_RUNS) -> list[TagRecord]:
+        """Every tag on every track (or on ``store``/``track``), by EPC, store and track.
+
+        A tag localized on a track and not heard in any of that track's
+        ``missing_after`` latest complete runs (finished, not aborted) is
+        missing: a run cut short proves nothing about what it did not hear.
+        Each tag is named by the furniture its position lies on, from the
+        track's newest scene.
+        """
+        where, params = place_filter(store, track, "p.")
         open_moves = {(m.store, m.track, m.epc): m for m in self.moves(store, track)}
+        cutoffs, furniture = self._track_context(store, track, missing_after)
         with self.engine.read() as tx:
             rows = tx.execute(
                 "SELECT p.epc, p.x, p.y, p.z, p.cx, p.cy, p.cz, p.converged_at, p.last_seen, "
                 "p.store, p.track, p.region_cx, p.region_cy, p.region_cz, g.label, p.first_seen "
                 f"FROM placements p LEFT JOIN tags g ON g.epc = p.epc{where} "
                 "ORDER BY p.epc, p.store, p.track", params)
-        return [TagRecord(*r[0:11], tuple(r[11:14]), r[14], r[15], open_moves.get((r[9], r[10], r[0])))
-                for r in rows]
+        out = []
+        for r in rows:
+            place = (r[9], r[10])
+            cutoff = cutoffs.get(place)
+            missing = r[1] is not None and cutoff is not None and r[8] < cutoff
+            out.append(TagRecord(*r[0:11], tuple(r[11:14]), r[14], r[15],
+                                 open_moves.get((*place, r[0])), missing,
+                                 furniture_under(r[1], r[2], furniture.get(place, ()))))
+        return out
+
+    def _track_context(self, store: str | None, track: str | None, missing_after: int
+                       ) -> tuple[dict[tuple[str, str], float], dict[tuple[str, str], list]]:
+        """Per track: the start of its ``missing_after``-th latest complete run, and its furniture."""
+        where, params = place_filter(store, track, "r.")
+        also = " AND " if where else " WHERE "
+        with self.engine.read() as tx:
+            starts = tx.execute(f"SELECT r.store, r.track, r.started_at FROM runs r{where}{also}"
+                                "r.finished_at IS NOT NULL AND r.aborted IS NULL "
+                                "ORDER BY r.started_at DESC", params)
+            scenes = tx.execute(
+                f"SELECT r.store, r.track, r.furniture FROM runs r{where}{also}r.id = "
+                "(SELECT MAX(o.id) FROM runs o WHERE o.store = r.store AND o.track = r.track "
+                "AND o.furniture IS NOT NULL)", params)
+        cutoffs: dict[tuple[str, str], float] = {}
+        counts: dict[tuple[str, str], int] = {}
+        for s, t, started in starts:
+            counts[(s, t)] = counts.get((s, t), 0) + 1
+            if counts[(s, t)] == missing_after:
+                cutoffs[(s, t)] = started
+        return cutoffs, {(s, t): json.loads(f) for s, t, f in scenes}
 
     def moves(self, store: str | None = None, track: str | None = None, *,
               open_only: bool = True) -> list[MoveRecord]:
         """The moves on every track (or one), newest first; only those not yet cleared by default."""
-        where, params = _place_filter(store, track, "m.")
+        where, params = place_filter(store, track, "m.")
         if open_only:
             where += (" AND " if where else " WHERE ") + "m.cleared_at IS NULL"
         with self.engine.read() as tx:
@@ -324,33 +371,12 @@ class Inventory:
                  "total_distance_m", "all_converged", "settings", "furniture", "aborted")
         return [dict(zip(names, r, strict=True)) for r in rows]
 
-    def export_csv(self, out: str | Path, store: str | None = None,
-                   track: str | None = None) -> int:
-        """Write every estimate (of ``store``/``track``) as CSV, ``-`` for standard output; row count."""
-        where, params = _place_filter(store, track, "r.")
-        with self.engine.read() as tx:
-            rows = tx.execute(
-                f"SELECT {', '.join('e.' + c for c in ESTIMATE_COLUMNS)}, r.store, r.track, g.label "
-                f"FROM estimates e JOIN runs r ON r.id = e.run_id LEFT JOIN tags g ON g.epc = e.epc"
-                f"{where} ORDER BY e.t, e.id", params)
-        at = ESTIMATE_COLUMNS.index("t")
-        header = [*ESTIMATE_COLUMNS[:at + 1], "time", *ESTIMATE_COLUMNS[at + 1:], "store", "track",
-                  "label"]
-        table = []
-        for r in rows:
-            values = [rounded_mm(v) if name in LENGTH_COLUMNS else v
-                      for name, v in zip(ESTIMATE_COLUMNS, r, strict=False)]
-            table.append([*values[:at + 1], iso_time(r[at]), *values[at + 1:],
-                          *r[len(ESTIMATE_COLUMNS):]])
-        write_csv(out, header, table)
-        return len(rows)
-
     def close(self) -> None:
         """Close the database."""
         self.engine.close()
 
 
-def _place_filter(store: str | None, track: str | None, prefix: str) -> tuple[str, tuple]:
+def place_filter(store: str | None, track: str | None, prefix: str) -> tuple[str, tuple]:
     """The WHERE clause that keeps one store (and track); empty when neither is given."""
     clauses, params = [], []
     for column, value in (("store", store), ("track", track)):
@@ -358,16 +384,3 @@ def _place_filter(store: str | None, track: str | None, prefix: str) -> tuple[st
             clauses.append(f"{prefix}{column}=?")
             params.append(value)
     return (" WHERE " + " AND ".join(clauses) if clauses else ""), tuple(params)
-
-
-def write_csv(out: str | Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
-    """A CSV table to ``out`` (``-``: standard output), a file written whole or not at all."""
-    if str(out) == "-":
-        writer = csv.writer(sys.stdout)
-        writer.writerow(header)
-        writer.writerows(rows)
-        return
-    with atomic_path(out) as tmp, open(tmp, "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(header)
-        writer.writerows(rows)

@@ -15,6 +15,7 @@ for the page's own requests), and one without it gets 401.
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import json
 import threading
@@ -22,7 +23,15 @@ from pathlib import Path
 from typing import Any
 
 from rlsar.errors import InputDataError, optional_import
-from rlsar.inventory.records import LENGTH_COLUMNS, iso_time, move_json, rounded_mm, tag_json
+from rlsar.inventory.export import STOCK_HEADER, csv_text, stock_rows
+from rlsar.inventory.records import (
+    LENGTH_COLUMNS,
+    MISSING_AFTER_RUNS,
+    iso_time,
+    move_json,
+    rounded_mm,
+    tag_json,
+)
 from rlsar.inventory.store import Inventory
 from rlsar.netaddr import is_loopback_host
 
@@ -69,9 +78,10 @@ def _row_json(row: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-API_PATHS = ("/api/sites", "/api/tags", "/api/tags/EPC", "/api/moved", "/api/runs", "/api/state",
-             "POST /api/ack")
+API_PATHS = ("/api/sites", "/api/tags", "/api/tags/EPC", "/api/stock.csv", "/api/moved", "/api/runs",
+             "/api/state", "POST /api/ack")
 MAX_ACK_BODY = 64 * 1024  # [bytes] an acknowledgement is a few EPCs
+REQUEST_WAIT_S = 10  # [s] a body sent slower than this, or an idle kept-alive connection, is dropped
 
 
 def _same_origin(request: Any) -> bool:
@@ -98,8 +108,12 @@ async def _bounded_body(request: Any, limit: int) -> bytes | None:
     return b"".join(parts)
 
 
-def create_app(inventory: Inventory, *, token: str | None = None):
-    """The web map's Starlette app over an open inventory (opened read-only: no acknowledging)."""
+def create_app(inventory: Inventory, *, token: str | None = None,
+               missing_after: int = MISSING_AFTER_RUNS):
+    """The web map's Starlette app over an open inventory (opened read-only: no acknowledging).
+
+    ``missing_after`` is how many of a track's latest runs must miss a tag for it to be missing.
+    """
     optional_import("starlette", "the web map")
     from starlette.applications import Starlette
     from starlette.requests import Request
@@ -158,7 +172,7 @@ def create_app(inventory: Inventory, *, token: str | None = None):
 
     def tags(request: Request) -> JSONResponse:
         q = request.query_params.get("q", "").strip().lower()
-        found = query(inventory.tags, *place(request))
+        found = query(inventory.tags, *place(request), missing_after=missing_after)
         if q:
             found = [t for t in found if q in t.epc.lower() or q in (t.label or "").lower()]
         return JSONResponse([tag_json(t) for t in found])
@@ -168,10 +182,17 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         history = query(inventory.history, epc)
         if not history:
             return JSONResponse({"error": f"no tag {epc} in the inventory"}, status_code=404)
-        known = [t for t in query(inventory.tags, *place(request)) if t.epc == epc]
+        known = [t for t in query(inventory.tags, *place(request), missing_after=missing_after)
+                 if t.epc == epc]
         return JSONResponse({"tag": tag_json(known[0]) if known else None,
                              "places": [tag_json(t) for t in known],
                              "history": [_row_json(h) for h in history]})
+
+    def stock(request: Request) -> Response:
+        tags = query(inventory.tags, *place(request), missing_after=missing_after)
+        name = "-".join(v for v in place(request) if v) or "all"
+        return Response(csv_text(STOCK_HEADER, stock_rows(tags)), media_type="text/csv",
+                        headers={"Content-Disposition": f'attachment; filename="stock-{name}.csv"'})
 
     def moved(request: Request) -> JSONResponse:
         every = request.query_params.get("all") in ("1", "true", "yes")
@@ -202,7 +223,11 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         if not _same_origin(request):
             return JSONResponse({"error": "POST /api/ack from another site's page is refused"},
                                 status_code=403)
-        body = await _bounded_body(request, MAX_ACK_BODY)
+        try:
+            body = await asyncio.wait_for(_bounded_body(request, MAX_ACK_BODY), REQUEST_WAIT_S)
+        except TimeoutError:
+            return JSONResponse({"error": f"POST /api/ack: the body took over {REQUEST_WAIT_S} s"},
+                                status_code=408)
         if body is None:
             return JSONResponse({"error": f"POST /api/ack takes at most {MAX_ACK_BODY} bytes"},
                                 status_code=413)
@@ -232,16 +257,19 @@ def create_app(inventory: Inventory, *, token: str | None = None):
         return JSONResponse({"error": str(exc)}, status_code=503)
 
     routes = [Route("/", page), Route("/api/sites", sites), Route("/api/tags", tags),
-              Route("/api/tags/{epc}", tag), Route("/api/moved", moved), Route("/api/runs", runs),
+              Route("/api/tags/{epc}", tag), Route("/api/stock.csv", stock),
+              Route("/api/moved", moved), Route("/api/runs", runs),
               Route("/api/state", state), Route("/api/ack", ack, methods=["POST"]),
               Route("/api/{rest:path}", unknown, methods=["GET", "POST", "PUT", "DELETE", "PATCH"])]
     return Starlette(routes=routes, middleware=[Middleware(BaseHTTPMiddleware, dispatch=guard)],
                      exception_handlers={InputDataError: unavailable})
 
 
-def serve(inventory: Inventory, host: str, port: int, *, token: str | None) -> None:
+def serve(inventory: Inventory, host: str, port: int, *, token: str | None,
+          missing_after: int = MISSING_AFTER_RUNS) -> None:
     """Serve the map until interrupted; beyond loopback a token is required."""
     if not is_loopback_host(host) and token is None:
         raise InputDataError(f"--bind {host}: serving beyond loopback needs --token-file")
     uvicorn = optional_import("uvicorn", "the web map")
-    uvicorn.run(create_app(inventory, token=token), host=host, port=port, log_level="warning")
+    uvicorn.run(create_app(inventory, token=token, missing_after=missing_after), host=host,
+                port=port, log_level="warning", timeout_keep_alive=REQUEST_WAIT_S)
