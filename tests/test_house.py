@@ -267,3 +267,51 @@ def test_the_planner_names_the_help_lists_are_the_registry_s():
 
     assert sorted(PLANNER_NAMES) == planner_names()
     assert all(name in PLANNER_HELP for name in PLANNER_NAMES)
+
+
+def _slug(heading: str) -> str:
+    """The anchor GitHub gives a heading: lower case, punctuation dropped, spaces as hyphens."""
+    import re
+
+    text = re.sub(r"[`*_]|<[^>]+>", "", heading.strip().lower())
+    text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", text)
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def _anchors(path: Path) -> set[str]:
+    """Every heading's anchor in a Markdown file (repeats numbered as GitHub does)."""
+    seen: dict[str, int] = {}
+    out = set()
+    fenced = False
+    for line in path.read_text().splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+        if fenced or not line.startswith("#"):
+            continue
+        slug = _slug(line.lstrip("#"))
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        out.add(slug if n == 0 else f"{slug}-{n}")
+    return out
+
+
+def test_every_link_and_anchor_in_the_readme_and_docs_resolves():
+    import re
+
+    files = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    broken = []
+    for md in files:
+        text = re.sub(r"```.*?```", "", md.read_text(), flags=re.S)
+        targets = re.findall(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)", text)
+        targets += re.findall(r"<img[^>]+src=\"([^\"]+)\"", text)
+        for target in targets:
+            if re.match(r"[a-z]+:", target):  # http, https, mailto: outside the tree
+                continue
+            file_part, _, anchor = target.partition("#")
+            dest = (md.parent / file_part).resolve() if file_part else md
+            where = f"{md.relative_to(ROOT)}: {target}"
+            if not dest.exists():
+                broken.append(f"{where} (no such file)")
+            elif anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
+                broken.append(f"{where} (no heading #{anchor})")
+    assert not broken, "\n".join(broken)

@@ -225,3 +225,24 @@ def test_simulate_killed_mid_run_leaves_its_recording_readable_up_to_the_last_sc
     moves = read_trajectory(folder / "trajectory.json")
     assert len(log.reads) > 1000 and len(log.feedback) > 100 and len(moves) >= 5  # τ_init at least
     assert (folder / "scene.json").exists() and not (tmp_path / "out.json").exists()
+
+
+def test_a_recording_keeps_its_settings_and_replay_uses_them(tmp_path, capsys):
+    """simulate --record writes settings.toml; replay takes it unless given --config."""
+    write_scene(TINY, tmp_path / "s.json")
+    assert main(["simulate", "--scene", str(tmp_path / "s.json"), "--planner", "random",
+                 "--config", "realistic", "--seed", "3", "--max-steps", "0", "--no-db",
+                 "--record", str(tmp_path / "rec"), "--json", str(tmp_path / "o.json"),
+                 "--quiet"]) == 0
+    kept = tmp_path / "rec" / "settings.toml"
+    assert kept.read_text().startswith("# The settings this recording was made with")
+    capsys.readouterr()
+    outs = {}
+    for name, extra in (("own", []), ("realistic", ["--config", "realistic"]),
+                        ("calibrated", ["--config", "calibrated"])):
+        assert main(["replay", str(tmp_path / "rec"), "--no-db", "--json",
+                     str(tmp_path / f"{name}.json"), *extra]) == 0
+        outs[name] = json.loads((tmp_path / f"{name}.json").read_text())["tags"]
+        err = capsys.readouterr().err
+        assert (f"using {kept}" in err) == (name == "own")
+    assert outs["own"] == outs["realistic"] != outs["calibrated"]

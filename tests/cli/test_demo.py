@@ -18,3 +18,28 @@ def test_demo_localizes_the_store_with_the_shipped_policy(tmp_path, capsys):
     for name in ("map.png", "twin.rrd", "inventory.sqlite"):
         assert (tmp_path / name).stat().st_size > 1000, name
     assert "mean 3D error" in capsys.readouterr().out
+
+
+def test_a_demo_that_fails_midway_leaves_its_folder_as_it_was(tmp_path, monkeypatch, capsys):
+    """The files are staged and moved in at the end; a failure removes the staged ones."""
+    from rlsar.errors import InputDataError
+    from rlsar.experiments import episode
+
+    (tmp_path / "result.json").write_text('{"an": "earlier demo"}')
+
+    def fails_midway(scene, settings, planner, seed, *, listeners, record):
+        record.mkdir(parents=True)
+        (record / "measurements.csv").write_text("t,epc\n")  # half a recording
+        raise InputDataError(f"{record}: No space left on device")
+
+    monkeypatch.setattr(episode, "run_episode", fails_midway)
+    assert main(["demo", "--out", str(tmp_path), "--planner", "greedy"]) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["inventory.sqlite", "result.json"]
+    assert (tmp_path / "result.json").read_text() == '{"an": "earlier demo"}'
+    from rlsar.inventory import Inventory
+
+    inv = Inventory(tmp_path / "inventory.sqlite", readonly=True)
+    (run,) = inv.runs()
+    inv.close()
+    assert run["finished_at"] is not None and "No space left on device" in run["aborted"]

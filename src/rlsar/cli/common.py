@@ -140,6 +140,13 @@ class SessionOutputs:
         return moved
 
 
+def abort_reason(exc: BaseException) -> str:
+    """Why a session ended early, in one line, as the inventory records it."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (Ctrl-C or SIGTERM)"
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+
+
 def _item_labels(scene) -> dict[str, str]:
     """What each tagged item is, from a scene's ``items`` (the store scene has them)."""
     items = scene.extra.get("items") if scene is not None else None

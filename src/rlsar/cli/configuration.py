@@ -3,26 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import click
 
 from rlsar.cli.common import cli
+from rlsar.config.loading import toml_value
 
 
 @cli.group("config")
 def config_group() -> None:
     """Inspect configurations (docs/config.md)."""
-
-
-def _toml(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, tuple | list):
-        return "[" + ", ".join(_toml(v) for v in value) + "]"
-    if isinstance(value, str):
-        return json.dumps(value)
-    return repr(value)
 
 
 @config_group.command()
@@ -41,4 +31,4 @@ def show(config_path: str) -> None:
         section = getattr(settings, field.name)
         for key in (f.name for f in dataclasses.fields(section)):
             source = sources.get(f"{field.name}.{key}", "default")
-            click.echo(f"{key} = {_toml(getattr(section, key))}  # {source}")
+            click.echo(f"{key} = {toml_value(getattr(section, key))}  # {source}")

@@ -8,6 +8,7 @@ import click
 
 from rlsar.cli.common import (
     SessionOutputs,
+    abort_reason,
     cli,
     fan_out_options,
     fanned_localizer,
@@ -245,6 +246,11 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
                                  f"in the simulator only (rlsar simulate, rlsar evaluate)",
                                  param_hint="--planner")
     target_list = parse_targets(targets) or (scene.epcs if scene is not None else None)
+    if record is not None:  # the recording keeps the settings that localize it as this run did
+        from rlsar.records import write_settings
+
+        record.mkdir(parents=True, exist_ok=True)
+        write_settings(record, settings, f"rlsar run, --config {config_path}")
     localizer = fanned_localizer(settings, target_list, fan_out, ray_address)  # before the rig
     closers = [] if localizer is None else [localizer.close]
     if edge_url is not None:
@@ -272,11 +278,8 @@ def run(edge_url: str | None, keys_dir: Path | None, track_url: str | None,
     aborted = None
     try:
         result = session.run(chosen, rng=np.random.default_rng(seed))
-    except KeyboardInterrupt:
-        aborted = "interrupted (Ctrl-C or SIGTERM)"
-        raise
-    except Exception as exc:  # a fault: the run is recorded as ended early, with why
-        aborted = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+    except BaseException as exc:  # a fault or Ctrl-C: the run is recorded as ended early, with why
+        aborted = abort_reason(exc)
         raise
     finally:
         outputs.finish(session.estimates, session.distance_m, session.all_converged, aborted)

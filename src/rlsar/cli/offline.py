@@ -88,8 +88,9 @@ def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -
 
 @cli.command()
 @click.argument("directory", type=click.Path(path_type=Path))
-@click.option("--config", "config_path", default="calibrated", show_default=True,
-              help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
+@click.option("--config", "config_path",
+              help="TOML settings, or a built-in name (calibrated, realistic, thesis); default: "
+                   "the recording's own settings.toml, else calibrated")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
 @click.option("--json", "json_out", required=True, callback=output_file,
               help="output JSON path, or - for stdout")
@@ -97,9 +98,14 @@ def _localize_offline(log: ScanLog, settings, targets, outputs, json_out: str) -
 def replay(directory: Path, config_path: str, targets: str | None, json_out: str,
            twin_path: Path | None, twin_live: bool, cloud_path: Path | None, camera: bool,
            no_db: bool, db_path: str | None) -> None:
-    """Re-localize a recorded session (a --record folder) offline."""
-    from rlsar.records import read_recording, read_scene
+    """Re-localize a recorded session (a --record folder) offline, with the settings it was made with."""
+    from rlsar.records import SETTINGS_FILE, read_recording, read_scene
 
+    if config_path is None:
+        kept = directory / SETTINGS_FILE
+        config_path = str(kept) if kept.is_file() else "calibrated"
+        if kept.is_file():
+            click.echo(f"using {kept}, the settings the session was recorded with", err=True)
     settings = load_settings(config_path)
     log, cut = read_recording(directory)
     for name in cut:

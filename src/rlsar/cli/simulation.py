@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import click
 
 from rlsar.cli.common import (
     SessionOutputs,
+    abort_reason,
     cli,
     echo_progress,
     fan_out_options,
@@ -57,9 +59,13 @@ def simulate(scene_path: str, planner: str, seed: int, max_steps: int, record: P
                        db_path=db_path, no_db=no_db, command="simulate", planner=planner,
                        source=str(scene_path), cloud_path=cloud_path, camera=camera)
     listeners = ([] if quiet else [echo_progress]) + outputs.listeners
-    episode = run_episode(scene, settings, planner, seed, max_steps=max_steps,
-                          listeners=listeners, record=record, fan_out=fan_out,
-                          ray_address=ray_address)
+    try:
+        episode = run_episode(scene, settings, planner, seed, max_steps=max_steps,
+                              listeners=listeners, record=record, fan_out=fan_out,
+                              ray_address=ray_address)
+    except BaseException as exc:  # Ctrl-C or a fault: the run is recorded as ended early, with why
+        outputs.finish([], aborted=abort_reason(exc))
+        raise
     moved = outputs.finish(episode.result.estimates, episode.result.distance_m,
                            episode.result.all_converged)
     if moved and not quiet:
@@ -139,6 +145,52 @@ def _track_size(text: str) -> tuple[float, float]:
     return length, width
 
 
+def _rerun_command() -> str:
+    """How to start rerun's viewer from here: its path when it is not on PATH (a venv's bin)."""
+    import shutil
+    import sys
+
+    if shutil.which("rerun"):
+        return "rerun"
+    beside = Path(sys.executable).parent / "rerun"
+    return str(beside) if beside.exists() else "rerun (pip install rerun-sdk)"
+
+
+DEMO_FILES = ("result.json", "map.png", "twin.rrd", "recording")  # what a demo leaves in OUT
+
+
+def _demo_files(folder: Path, settings, planner: str, seed: int, db_path) -> dict:
+    """Run the demo's session, writing its files into ``folder``; returns its result."""
+    import numpy as np
+
+    from rlsar.experiments.episode import run_episode
+    from rlsar.mapview import draw_map
+    from rlsar.sim.scene import load_scene, settings_for_scene
+
+    scene = load_scene("store")
+    click.echo(f"rlsar demo: thesis store scene, {len(scene.tags)} tags, planner {planner}, "
+               f"seed {seed}", err=True)
+    outputs = SessionOutputs(settings_for_scene(settings, scene), scene, twin_path=folder / "twin.rrd",
+                       twin_live=False, db_path=db_path, no_db=False,
+                       command="demo", planner=planner, source="store")
+    try:
+        episode = run_episode(scene, settings, planner, seed,
+                              listeners=[echo_progress, *outputs.listeners],
+                              record=folder / "recording")
+    except BaseException as exc:
+        outputs.finish([], aborted=abort_reason(exc))
+        raise
+    outputs.finish(episode.result.estimates, episode.result.distance_m,
+                   episode.result.all_converged)
+    result = {**episode.to_json(), **outputs.extras()}
+    write_json(result, folder / "result.json")
+    flown = np.array([p for i, e in enumerate(episode.result.events)
+                      for p in (e.path if i == 0 else e.path[1:])])
+    draw_map(folder / "map.png", episode.settings, episode.result.estimates, flown, scene,
+             title=f"thesis store, planner {planner}: {result['total_distance_m']:.1f} m")
+    return result
+
+
 @cli.command()
 @click.option("--out", default="out/demo", show_default=True, type=click.Path(path_type=Path),
               callback=output_folder,
@@ -151,30 +203,29 @@ def _track_size(text: str) -> tuple[float, float]:
 @click.option("--db", "db_path", help="inventory: a SQLite file or postgresql://… URL "
                                       "(default: OUT/inventory.sqlite)")
 def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | None) -> None:
-    """Simulated end-to-end localization of the thesis store, with results in a folder."""
-    import numpy as np
+    """Simulated end-to-end localization of the thesis store, with results in a folder.
 
-    from rlsar.experiments.episode import run_episode
-    from rlsar.mapview import draw_map
-    from rlsar.sim.scene import load_scene, settings_for_scene
+    The files are made in a hidden folder inside OUT and moved in at the end, so a
+    demo that fails midway leaves OUT as it was; the inventory (OUT/inventory.sqlite)
+    takes each scan as it comes and keeps earlier demos' runs.
+    """
+    import shutil
+    import tempfile
 
     settings = load_settings(config_path)
-    scene = load_scene("store")
-    click.echo(f"rlsar demo: thesis store scene, {len(scene.tags)} tags, planner {planner}, "
-               f"seed {seed}", err=True)
-    outputs = SessionOutputs(settings_for_scene(settings, scene), scene, twin_path=out / "twin.rrd",
-                       twin_live=False, db_path=db_path or out / "inventory.sqlite", no_db=False,
-                       command="demo", planner=planner, source="store")
-    episode = run_episode(scene, settings, planner, seed,
-                          listeners=[echo_progress, *outputs.listeners], record=out / "recording")
-    outputs.finish(episode.result.estimates, episode.result.distance_m,
-                   episode.result.all_converged)
-    result = {**episode.to_json(), **outputs.extras()}
-    write_json(result, out / "result.json")
-    flown = np.array([p for i, e in enumerate(episode.result.events)
-                      for p in (e.path if i == 0 else e.path[1:])])
-    draw_map(out / "map.png", episode.settings, episode.result.estimates, flown, scene,
-             title=f"thesis store, planner {planner}: {result['total_distance_m']:.1f} m")
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-partial-", dir=out))
+    try:
+        result = _demo_files(staging, settings, planner, seed, db_path or out / "inventory.sqlite")
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    for name in DEMO_FILES:
+        target = out / name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        os.replace(staging / name, target)
+    staging.rmdir()
     click.echo("")
     click.echo(f"{'EPC':<26}{'LoS':>5}{'x [m]':>8}{'y [m]':>8}{'z [m]':>8}{'error [m]':>11}"
                f"  converged")
@@ -190,8 +241,10 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
                f"tau_init; {sum(t['converged'] for t in result['tags'])}/{len(result['tags'])} "
                f"converged; mean 3D error {sum(errs) / max(1, len(errs)):.3f} m")
     inventory = "" if db_path else "inventory.sqlite and "
-    click.echo(f"wrote {out}/result.json, map.png, twin.rrd (open with: rerun {out}/twin.rrd), "
-               f"{inventory}recording/")
+    click.echo(f"wrote {out}/result.json, map.png, twin.rrd, {inventory}recording/")
+    click.echo(f"open the twin with: {_rerun_command()} {out}/twin.rrd")
+    click.echo(f"localize the recording again: rlsar replay {out}/recording --json replay.json "
+               f"(it keeps the demo's settings in recording/settings.toml)")
 
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 import tomllib
@@ -156,6 +157,27 @@ def settings_to_dict(settings: Settings) -> dict[str, dict[str, Any]]:
     }
 
 
+def toml_value(value: object) -> str:
+    """One setting's value as TOML writes it."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, float) and math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    return repr(value)
+
+
+def settings_to_toml(settings: Settings, comments: tuple[str, ...] = ()) -> str:
+    """Every setting as a TOML file that reproduces them whatever it builds on, comments first."""
+    lines = [f"# {c}" for c in comments]
+    for section, values in settings_to_dict(settings).items():
+        lines += ["", f"[{section}]", *(f"{k} = {toml_value(v)}" for k, v in values.items())]
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
 def _section_from_dict(section: str, base: Any, values: dict[str, Any]) -> Any:
     cls = type(base)
     hints = get_type_hints(cls)
@@ -202,11 +224,14 @@ def _coerce(name: str, hint: Any, value: Any) -> Any:
     raise ConfigError(f"{name}: unsupported setting type")  # pragma: no cover
 
 
+UNBOUNDED_KEYS = frozenset({"sar.read_range_m"})  # where inf means "no limit" (their default)
+
+
 def _number(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ConfigError(f"{name}: expected a number, got {shown(value)}")
     _in_range(name, value)
-    if not math.isfinite(value):
+    if not math.isfinite(value) and not (name in UNBOUNDED_KEYS and value == math.inf):
         raise ConfigError(f"{name}: must be finite, got {shown(value)}")
     return float(value)
 

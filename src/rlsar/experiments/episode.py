@@ -97,7 +97,7 @@ def run_episode(
     scanner = SimScanner(scene, settings, rng=np.random.default_rng(scanner_seed))
     with contextlib.ExitStack() as stack:
         if record is not None:  # written scan by scan: a killed run keeps what it flew
-            recording = LiveRecording(record, scene)
+            recording = LiveRecording(record, scene, settings)
             stack.callback(recording.close)
             listeners = [*listeners, recording]
         localizer = None

@@ -13,11 +13,13 @@ eq. 3.2, and a :class:`ScanLog` holds both for one scan. One module a concern:
 
 from rlsar.records.files import atomic_path, write_json
 from rlsar.records.recording import (
+    SETTINGS_FILE,
     LiveRecording,
     LogAppender,
     read_recording,
     read_scan_dir,
     write_scan_dir,
+    write_settings,
 )
 from rlsar.records.scene import (
     FurnitureBox,
@@ -49,9 +51,10 @@ from rlsar.records.trajectory import (
 )
 
 __all__ = [
-    "FEEDBACK_COLUMNS", "READ_COLUMNS", "Feedback", "FurnitureBox", "LiveRecording", "LogAppender", "Move",
+    "FEEDBACK_COLUMNS", "READ_COLUMNS", "SETTINGS_FILE", "Feedback", "FurnitureBox", "LiveRecording",
+    "LogAppender", "Move",
     "Reads", "ScanLog", "Scene", "SceneTag", "Trajectory", "atomic_path", "path_length_m",
     "read_feedback", "read_reads", "read_recording", "read_scan_dir", "read_scene", "read_trajectory",
     "scene_from_dict", "scene_to_dict", "trajectory_to_list", "write_feedback", "write_json",
-    "write_reads", "write_scan_dir", "write_scene", "write_trajectory",
+    "write_reads", "write_scan_dir", "write_scene", "write_settings", "write_trajectory",
 ]

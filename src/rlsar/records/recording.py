@@ -6,7 +6,10 @@ import csv
 from collections.abc import Sequence
 from pathlib import Path
 
+from rlsar.config import Settings
+from rlsar.config.loading import settings_to_toml
 from rlsar.errors import InputDataError
+from rlsar.records.files import atomic_path
 from rlsar.records.scene import Scene, write_scene
 from rlsar.records.tables import (
     FEEDBACK_COLUMNS,
@@ -65,6 +68,21 @@ class LogAppender:
             fh.close()
 
 
+SETTINGS_FILE = "settings.toml"  # in a recording folder: the settings it was made with
+
+
+def write_settings(directory: str | Path, settings: Settings, made_by: str) -> Path:
+    """Keep the session's settings with its recording, so a replay localizes as the session did."""
+    path = Path(directory) / SETTINGS_FILE
+    text = settings_to_toml(settings, (
+        f"The settings this recording was made with ({made_by}): every key, so the file",
+        "reproduces them whatever it is laid over. `rlsar replay DIR` uses it unless given",
+        "--config; `rlsar localize` takes it as --config DIR/settings.toml."))
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return path
+
+
 class LiveRecording:
     """A session listener that writes its recording folder scan by scan (``simulate --record``).
 
@@ -74,13 +92,17 @@ class LiveRecording:
     started afresh.
     """
 
-    def __init__(self, directory: str | Path, scene: Scene | None = None) -> None:
+    def __init__(self, directory: str | Path, scene: Scene | None = None,
+                 settings: Settings | None = None, made_by: str = "rlsar simulate") -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
-        for name in ("measurements.csv", "feedback.csv", "trajectory.json", "scene.json"):
+        for name in ("measurements.csv", "feedback.csv", "trajectory.json", "scene.json",
+                     SETTINGS_FILE):
             (self.directory / name).unlink(missing_ok=True)
         if scene is not None:
             write_scene(scene, self.directory / "scene.json")
+        if settings is not None:
+            write_settings(self.directory, settings, made_by)
         self._log = LogAppender(self.directory)
         self._moves: list[Move] = []
 
