@@ -193,3 +193,24 @@ def test_the_store_time_zone_is_an_iana_name_or_empty(tmp_path):
     with pytest.raises(ConfigError, match=r"site.timezone: 'Mars/Olympus' is not a time zone"):
         load_settings(site)
     assert load_settings(None).site.timezone == ""
+
+
+@pytest.mark.parametrize("name", ["thesis", "calibrated", "realistic"])
+def test_settings_written_as_toml_read_back_the_same_over_any_base(tmp_path, name):
+    """A recording's settings.toml: every key, so it reproduces the settings whatever it lies over."""
+    from rlsar.config.loading import settings_to_toml
+
+    settings = load_settings(name)
+    path = tmp_path / "settings.toml"
+    path.write_text(settings_to_toml(settings, ("a comment",)))
+    for base in ("thesis", "calibrated", "realistic"):
+        assert load_settings(str(path), base=base) == settings, base
+
+
+def test_an_unbounded_read_range_may_be_written_as_inf_and_other_keys_may_not(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('extends = "realistic"\n[sar]\nread_range_m = inf\n')
+    assert load_settings(str(path)).sar.read_range_m == float("inf")
+    path.write_text("[grid]\ndx = inf\n")
+    with pytest.raises(ConfigError, match="grid.dx: must be finite"):
+        load_settings(str(path))

@@ -373,3 +373,34 @@ def test_the_page_in_a_real_browser_on_a_desktop_and_a_phone(tmp_path):
         for server in (proc, guarded):
             server.terminate()
             server.communicate(timeout=10)
+
+
+def test_an_acknowledgement_sent_too_slowly_is_dropped_with_408(sqlite_db, monkeypatch):
+    """A body that trickles in (a slowloris) does not hold the server: 408 after REQUEST_WAIT_S."""
+    import asyncio
+
+    from rlsar.inventory import Inventory, web
+
+    monkeypatch.setattr(web, "REQUEST_WAIT_S", 0.3)
+    inv = Inventory(sqlite_db)
+    app = web.create_app(inv)
+    sent: list[dict] = []
+
+    async def receive():
+        if not sent:
+            sent.append({})
+            return {"type": "http.request", "body": b'{"epcs": [', "more_body": True}
+        await asyncio.sleep(3600)  # the rest never comes
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST",
+             "scheme": "http", "path": "/api/ack", "raw_path": b"/api/ack", "query_string": b"",
+             "root_path": "", "headers": [(b"host", b"127.0.0.1"),
+                                          (b"content-type", b"application/json")],
+             "client": ("127.0.0.1", 5000), "server": ("127.0.0.1", 8000)}
+    asyncio.run(asyncio.wait_for(app(scope, receive, send), timeout=10))
+    inv.close()
+    start = next(m for m in sent if m.get("type") == "http.response.start")
+    assert start["status"] == 408

@@ -169,6 +169,17 @@ def test_extra_scene_keys_that_are_no_typo_are_kept():
     assert scene.extra == {"reflectors": [1], "materials": {"floor": "tile"}}
 
 
+def test_json_written_to_dev_null_leaves_the_device_a_device():
+    """What tests/planning/test_hindsight.py once did to every CI machine (run as root)."""
+    import os
+    import stat
+
+    from rlsar.records import write_json
+
+    write_json({"steps": 3}, "/dev/null")
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
 def test_json_written_to_a_pipe_goes_through_it_and_the_pipe_stays_a_pipe(tmp_path):
     """``--json /dev/null`` as root must not swap the device for a regular file; a FIFO shows
     the same without touching /dev: the text arrives through it and the FIFO is still there."""
