@@ -140,7 +140,12 @@ def test_replay_of_a_folder_cut_off_mid_write_keeps_every_complete_row(logs):
 
 
 
-def test_feedback_in_millimetres_is_refused_naming_the_file_and_row(tmp_path, capsys):
+@pytest.mark.parametrize(("scale", "shift", "needle"), [
+    (1000.0, 0.0, "positions in mm instead of m"),  # every estimate was null
+    (1.0, 5.0, "more than 1 m outside the track"),  # a tag "converged" at a region corner
+])
+def test_feedback_in_millimetres_or_off_the_track_is_refused_naming_the_file_and_row(
+        tmp_path, capsys, scale, shift, needle):
     from rlsar.cli import main
     from rlsar.records import Feedback, write_feedback, write_reads
     from tests.synthetic import path_log
@@ -148,9 +153,10 @@ def test_feedback_in_millimetres_is_refused_naming_the_file_and_row(tmp_path, ca
     log = path_log({"A1": (1.2, 0.8, 0.5)})
     write_reads(log.reads, tmp_path / "m.csv")
     fb = log.feedback
-    write_feedback(Feedback.from_columns(fb.t, fb.x * 1000, fb.y * 1000), tmp_path / "f.csv")
+    write_feedback(Feedback.from_columns(fb.t, fb.x * scale + shift, fb.y * scale),
+                   tmp_path / "f.csv")
     code = main(["localize", "-m", str(tmp_path / "m.csv"), "-f", str(tmp_path / "f.csv"),
                  "--json", str(tmp_path / "out.json"), "--no-db"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and not (tmp_path / "out.json").exists()
-    assert f"{tmp_path / 'f.csv'}: row " in err[0] and "positions in mm instead of m" in err[0]
+    assert f"{tmp_path / 'f.csv'}: row " in err[0] and needle in err[0]

@@ -214,7 +214,7 @@ inv = Inventory(target)
 epcs = ["SHARED-%02d" % k for k in range(12)]
 if worker % 2:
     epcs.reverse()  # a scene's order, not the EPCs'
-for run_index in range(12):
+for run_index in range(30):
     run = inv.start_run("simulate", store="s", track="track-%d" % worker)
     for step in range(3):
         estimates = [TagEstimate(e, (1.0, 1.0, 0.5), (0.2, 0.2, 0.4), 0.05, step == 2, 10, 10,
@@ -226,7 +226,7 @@ inv.close()
 
 
 def test_writers_on_other_tracks_sharing_items_never_deadlock(inventory_target):
-    """The same items heard from two tracks, their estimates in opposite orders (issue 38)."""
+    """The same items heard from four tracks, their estimates in opposite orders: 4 writers × 30 runs."""
     Inventory(inventory_target).close()
     procs = [subprocess.Popen([sys.executable, "-c", SHARED_WRITER, inventory_target, str(w)],
                               stderr=subprocess.PIPE, text=True) for w in range(4)]
@@ -234,9 +234,14 @@ def test_writers_on_other_tracks_sharing_items_never_deadlock(inventory_target):
     assert [p.returncode for p in procs] == [0] * 4, errors
     inv = Inventory(inventory_target, readonly=True)
     runs = inv.runs()
-    assert len(runs) == 48 and all(r["finished_at"] is not None for r in runs)
+    assert len(runs) == 4 * 30 and all(r["finished_at"] is not None for r in runs)
     assert len([t for t in inv.tags() if t.converged_at is not None]) == 12 * 4  # 12 items, 4 tracks
     inv.close()
+    raw = _raw(inventory_target)
+    per_run = raw.execute("SELECT run_id, COUNT(*), COUNT(DISTINCT step) FROM estimates "
+                          "GROUP BY run_id").fetchall()
+    raw.close()
+    assert len(per_run) == 4 * 30 and {(n, k) for _, n, k in per_run} == {(12 * 3, 3)}  # no scan lost
 
 
 def test_a_run_that_ended_early_is_recorded_so_and_keeps_what_it_localized(inventory_target):

@@ -235,6 +235,44 @@ def _chromium():
     pytest.skip("no Chromium on this machine (Debian: apt-get install chromium)")
 
 
+CROSS_SITE_ACK = """async (target) => {
+  const body = JSON.stringify({epcs: ["B2"]});
+  const out = [];
+  try {  // a "simple" request: no preflight; the map must refuse what arrives
+    await fetch(target, {method: "POST", mode: "no-cors", body,
+                         headers: {"Content-Type": "text/plain; application/json"}});
+    out.push("simple: sent");
+  } catch (e) { out.push("simple: blocked"); }
+  try {  // JSON from another origin needs a preflight, which the map never grants
+    await fetch(target, {method: "POST", body, headers: {"Content-Type": "application/json"}});
+    out.push("json: answered");
+  } catch (e) { out.push("json: blocked"); }
+  return out;
+}"""
+
+
+def _other_origin():
+    """A second origin (another port on loopback) serving a page of its own, in a thread."""
+    import http.server
+    import threading
+
+    class Page(http.server.BaseHTTPRequestHandler):
+        def do_GET(self):
+            body = b"<!doctype html><title>another site</title><p>another site"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    return server
+
+
 SCREENSHOTS = "RLSAR_SCREENSHOTS"  # a folder to keep the browser's screenshots in (docs/images)
 
 
@@ -291,13 +329,28 @@ def test_the_page_in_a_real_browser_on_a_desktop_and_a_phone(tmp_path):
             assert page.locator("#history tbody tr").count() == 2  # one row per run
             assert "sweater (A1)" in page.inner_text("#card")
             page.fill("#search", "")
+            # a page on another origin cannot clear the move: neither a simple request (the
+            # browser sends it, the map refuses it) nor a JSON one (no CORS: never sent)
+            evil = _other_origin()
+            try:
+                other = browser.new_page()
+                other.goto(f"http://127.0.0.1:{evil.server_port}/")
+                outcome = other.evaluate(CROSS_SITE_ACK, url + "/api/ack")
+                assert outcome == ["simple: sent", "json: blocked"], outcome
+                other.close()
+            finally:
+                evil.shutdown()
+                evil.server_close()
+            from rlsar.inventory import Inventory
+
+            inv = Inventory(db, readonly=True)
+            assert [m.epc for m in inv.moves()] == ["B2"]  # still open
+            inv.close()
             # "seen it there" clears the move, on the page and in the inventory
             page.locator("#moved li[data-epc=B2] button.ack").click()
             page.wait_for_selector("#map g.tag.moved", state="detached", timeout=8_000)
             assert page.locator("#map g.tag[data-epc=B2]").get_attribute("class").startswith("tag localized")
             assert "No tag has moved here." in page.inner_text("#moved")
-            from rlsar.inventory import Inventory
-
             inv = Inventory(db, readonly=True)
             assert inv.moves() == [] and inv.moves(open_only=False)[0].cleared_by == "ack"
             inv.close()
