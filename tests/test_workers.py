@@ -65,8 +65,8 @@ def ray_head(tmp_path_factory):
 
     ray.shutdown()
     os.killpg(head.pid, signal.SIGTERM)  # the head's own session: its raylet, GCS and workers
-    try:
-        head.wait(timeout=60)
+    try:  # a head that takes longer (30 s here, waiting on its workers) is killed: it is ours
+        head.wait(timeout=8)
     except subprocess.TimeoutExpired:
         os.killpg(head.pid, signal.SIGKILL)
         head.wait()
