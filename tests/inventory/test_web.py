@@ -101,6 +101,9 @@ def test_the_api_serves_sites_tags_search_history_and_moved(inventory_db):
         assert [line.split(",")[:5] for line in lines[1:]] == [  # moved first, then by item
             ["B2", "shoebox", "store-7", "aisle-3", "moved"],
             ["A1", "sweater", "store-7", "aisle-3", "localized"]]
+        odd = client.get("/api/stock.csv", params={"store": 'st"ore\r\nX-Evil: 1'})
+        assert odd.headers["content-disposition"] == 'attachment; filename="stock-st_ore_X-Evil_1.csv"'
+        assert "x-evil" not in odd.headers and odd.text.count("\n") == 1  # a header row, no tag
     inv.close()
 
 

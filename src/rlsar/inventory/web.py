@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import hmac
 import json
+import re
 import threading
 from pathlib import Path
 from typing import Any
@@ -190,7 +191,7 @@ def create_app(inventory: Inventory, *, token: str | None = None,
 
     def stock(request: Request) -> Response:
         tags = query(inventory.tags, *place(request), missing_after=missing_after)
-        name = "-".join(v for v in place(request) if v) or "all"
+        name = re.sub(r"[^A-Za-z0-9._-]+", "_", "-".join(v for v in place(request) if v)) or "all"
         return Response(csv_text(STOCK_HEADER, stock_rows(tags)), media_type="text/csv",
                         headers={"Content-Disposition": f'attachment; filename="stock-{name}.csv"'})
 
