@@ -589,3 +589,19 @@ def test_an_item_the_tracks_latest_runs_did_not_hear_is_missing_and_listed_first
     assert [(r["epc"], r["state"]) for r in rows] == [("B", "missing"), ("A", "localized"),
                                                       ("S", "seen")]
     assert rows[0]["x"] == "2.0" and rows[0]["last_heard"].endswith("Z")
+
+
+def test_scans_waiting_for_a_lost_inventory_are_bounded_and_the_latest_always_waits(monkeypatch):
+    from rlsar.inventory import recorder as recorder_module
+
+    class Away:  # an inventory whose server never comes back
+        def record(self, *args, **kwargs):
+            raise InputDataError("postgresql://db/inventory: lost the PostgreSQL inventory")
+
+    monkeypatch.setattr(recorder_module, "MAX_PENDING_ESTIMATES", 10)
+    recorder = InventoryRecorder(Away(), 1)
+    for step in range(8):  # 3 estimates a scan: at most 3 scans (9 estimates) wait
+        recorder(type("Event", (), {"step": step, "estimates": tuple(
+            _estimate(e, 1.0) for e in "ABC")})())
+    assert [p[0] for p in recorder.pending] == [5, 6, 7] and recorder.dropped == 5
+    assert "lost the PostgreSQL inventory" in recorder.error

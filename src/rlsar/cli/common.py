@@ -125,6 +125,10 @@ class SessionOutputs:
                 f"{self.recorder.error} ({len(self.recorder.pending)} of the run's scans not written)"
             if waiting and error is None:
                 click.echo(f"rlsar: the inventory is back: {waiting} scans written late", err=True)
+            if self.recorder.dropped:
+                click.echo(f"rlsar: warning: the inventory was away so long that the "
+                           f"{self.recorder.dropped} oldest of the scans waiting for it were given "
+                           f"up to bound the memory (each tag's newest estimate was kept)", err=True)
             if error is None:
                 try:
                     moved = self.inventory.finish_run(self.run_id, estimates,
