@@ -1,6 +1,6 @@
 """Real reads, side by side: rlsar with no site fit and site-calibrated, on AdaRF's D2–D5.
 
-    python tools/adarf.py site ADARF_DIR OUT [DATASETS] [WORKERS]
+    python tools/adarf.py site ADARF_DIR OUT [DATASETS] [WORKERS] [VOXEL_M]
 
 For each dataset, its training and test experiments are written as rlsar recordings under OUT
 (measurements.csv, feedback.csv and a scene.json of the tags' surveyed positions: the data
@@ -8,7 +8,8 @@ stay out of the repository), with OUT/adarf.toml, the AdaRF plane over ``extends
 "realistic"`` (tools/adarf.py). ``rlsar calibrate site`` then fits OUT/D{d}/site.toml on the
 training recordings (other tags, one channel, at known positions: what a store's reference
 tags would be), and every test recording is localized with each layer. Prints, per dataset,
-the region's coverage and the (x, depth) error's mean, median and p90 [m].
+the region's coverage and the (x, depth) error's mean, median and p90 [m]. VOXEL_M is the
+coarse voxel along x and depth (default 0.01 m; the realistic preset's own is 0.1 m).
 """
 
 from __future__ import annotations
@@ -89,8 +90,10 @@ def main(argv: list[str]) -> None:
     root, out = Path(argv[0]).resolve(), Path(argv[1]).resolve()
     datasets = [int(v) for v in (argv[2] if len(argv) > 2 else "2,3,4,5").split(",")]
     workers = int(argv[3]) if len(argv) > 3 else 2
+    voxel = float(argv[4]) if len(argv) > 4 else 0.01
     out.mkdir(parents=True, exist_ok=True)
-    (out / "adarf.toml").write_text(GEOMETRY)
+    (out / "adarf.toml").write_text(GEOMETRY.replace("dx = 0.01", f"dx = {voxel:g}")
+                                    .replace("dz = 0.01", f"dz = {voxel:g}"))
     print("| dataset | configuration | test tags | region holds | region x × depth, median [cm] | "
           "mean [m] | median [m] | p90 [m] |")
     print("|---|---|---|---|---|---|---|---|")
