@@ -83,6 +83,8 @@ API_PATHS = ("/api/sites", "/api/tags", "/api/tags/EPC", "/api/stock.csv", "/api
              "/api/state", "POST /api/ack")
 MAX_ACK_BODY = 64 * 1024  # [bytes] an acknowledgement is a few EPCs
 REQUEST_WAIT_S = 10  # [s] a body sent slower than this, or an idle kept-alive connection, is dropped
+MAX_CONNECTIONS = 64  # open at once; past it the server answers 503 (slow clients cannot pile up)
+MAX_HEADERS = 16 * 1024  # [bytes] a request's line and headers
 
 
 def _same_origin(request: Any) -> bool:
@@ -273,4 +275,5 @@ def serve(inventory: Inventory, host: str, port: int, *, token: str | None,
         raise InputDataError(f"--bind {host}: serving beyond loopback needs --token-file")
     uvicorn = optional_import("uvicorn", "the web map")
     uvicorn.run(create_app(inventory, token=token, missing_after=missing_after), host=host,
-                port=port, log_level="warning", timeout_keep_alive=REQUEST_WAIT_S)
+                port=port, log_level="warning", timeout_keep_alive=REQUEST_WAIT_S,
+                limit_concurrency=MAX_CONNECTIONS, h11_max_incomplete_event_size=MAX_HEADERS)
