@@ -16,9 +16,11 @@ from rlsar.config import DEFAULT_MAX_STEPS, Settings
 from rlsar.sar.estimate import TagEstimate
 
 MIN_SCAN_M = 0.5  # [m] scans shorter than this are penalised (thesis eq. 3.16)
-PLANNER_NAMES = ("ppo", "greedy", "info", "lookahead", "random", "spiral", "hindsight")  # registry's
+PLANNER_NAMES = ("ppo", "greedy", "info", "lookahead", "random", "spiral", "hindsight",
+                 "hindsight-distance")  # the registry's
 PLANNER_HELP = ("ppo (the shipped policy; ppo:POLICY.zip for another), greedy (or info), lookahead, "
-                "random, spiral, hindsight (the bound; simulation only)")
+                "random, spiral, hindsight (the bound on tags; simulation only), hindsight-distance "
+                "(the shortest flight to the bound's tag count; simulation only)")
 
 
 @dataclass(frozen=True)

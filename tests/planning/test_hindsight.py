@@ -28,6 +28,10 @@ def test_hindsight_is_a_bound_on_every_other_planner_of_the_same_round(seed):
         assert converged > theirs or (converged == theirs and distance <= their_distance + 1e-9), name
     again = run_episode(scene, settings, "hindsight", seed, max_steps=3, keep_events=False)
     assert _outcome(again) == (converged, distance)  # one seed, one episode
+    # the distance bound: at least the bound's tags, in no more travel
+    shortest, shortest_m = _outcome(run_episode(scene, settings, "hindsight-distance", seed,
+                                                max_steps=3, keep_events=False))
+    assert shortest >= converged and shortest_m <= distance + 1e-9
 
 
 def test_hindsight_is_refused_on_a_real_track(capsys):
@@ -41,11 +45,13 @@ def test_the_report_gives_each_distance_as_a_ratio_to_hindsight(tmp_path):
     from rlsar.experiments.evaluate import evaluate
     from rlsar.sim.scene import store_scene
 
-    evaluate(store_scene(), load_settings("calibrated"), ["greedy", "hindsight"], 1, 0, tmp_path,
-             max_steps=2, workers=1)
+    evaluate(store_scene(), load_settings("calibrated"), ["greedy", "hindsight", "hindsight-distance"],
+             1, 0, tmp_path, max_steps=2, workers=1)
     report = (tmp_path / "report.md").read_text()
-    assert "÷ hindsight |" in report
+    assert "÷ hindsight | ÷ distance bound |" in report
     head = next(line for line in report.splitlines() if "÷ hindsight" in line)
     rows = [line for line in report.splitlines() if line.count("|") == head.count("|")]
     (own,) = [line for line in rows if line.startswith("| hindsight |")]
-    assert own.rstrip().endswith(" 1.00 |")
+    (shortest,) = [line for line in rows if line.startswith("| hindsight-distance |")]
+    assert shortest.rstrip().endswith(" 1.00 |")  # its own distance over itself
+    assert float(own.split("|")[-2]) >= 1.0  # the tag bound flies at least the distance bound

@@ -200,7 +200,7 @@ def edge(track_url: str, reader_url: str, scene_path: str | None, config_path: s
 @click.option("--scene", "scene_path", help="scene: the sim reader's tags, and truth for errors")
 @click.option("--planner", default="greedy", show_default=True,
               help="planner: ppo (the shipped policy; ppo:POLICY.zip for another), greedy, "
-                   "lookahead, random, spiral (hindsight needs the simulator)")
+                   "lookahead, random, spiral (hindsight and hindsight-distance need the simulator)")
 @click.option("--targets", help="comma-separated target EPCs (default: every EPC seen)")
 @max_steps_option()
 @click.option("--record", type=click.Path(path_type=Path), callback=output_folder,

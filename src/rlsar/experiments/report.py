@@ -16,15 +16,20 @@ from rlsar.records import atomic_path
 
 
 def table(data: Evaluation) -> str:
-    """The per-planner table in Markdown; with the hindsight bound, each distance as a ratio to it."""
+    """The per-planner table in Markdown; with the bounds, each distance as a ratio to theirs."""
     by = data.by_planner()
     bound = by.get("hindsight")
     bound_m = summary(bound)["mean_distance_m"] if bound else None
+    shortest = by.get("hindsight-distance")
+    shortest_m = summary(shortest)["mean_distance_m"] if shortest else None
     head = ("| planner | rounds | mean 3D error [m] | median [m] | p90 [m] | mean distance [m] "
             "| p90 distance [m] | every tag converged | tags converged (mean) | thesis distance [m] |")
     cols = 10
     if bound_m:
         head += " ÷ hindsight |"
+        cols += 1
+    if shortest_m:
+        head += " ÷ distance bound |"
         cols += 1
     lines = [head, "|" + "---|" * cols]
     for planner, rounds in by.items():
@@ -40,6 +45,8 @@ def table(data: Evaluation) -> str:
         )
         if bound_m:
             line += f" {s['mean_distance_m'] / bound_m:.2f} |"
+        if shortest_m:
+            line += f" {s['mean_distance_m'] / shortest_m:.2f} |"
         lines.append(line)
     return "\n".join(lines)
 

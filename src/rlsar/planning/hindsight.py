@@ -10,6 +10,14 @@ the same round (the same reader draws and planner seed), so it never flies
 further than the best of them. Each planner's distance divided by this one's
 says how far it is from the best it could have done. Refused outside the
 simulator.
+
+The *distance bound* (``--planner hindsight-distance``) bounds the other
+way: it takes the tag count K the hindsight bound reached and searches for the
+shortest flight that localizes at least K tags, its candidates the setpoint
+grid and the point above every tag still open (the oracle knows where they
+are), its beam ranked by distance flown plus the open tags still owed at the
+distance per tag of the best plan so far. It starts from the hindsight
+bound's own plan, so it never flies further at K tags.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ from rlsar.paths import setpoint_grid
 from rlsar.planner import PlannerState
 
 BEAM_WIDTH = 2  # partial sequences kept after each step
+DISTANCE_BEAM_WIDTH = 3  # partial sequences the distance bound keeps after each step
 RIVALS = ("greedy", "spiral", "random", "ppo")  # replayed on the same round, to bound the search
 
 
@@ -57,8 +66,11 @@ class HindsightPlanner:
 
     name = "hindsight"
 
-    def __init__(self, make_planner: Callable[[str], Any]) -> None:
+    def __init__(self, make_planner: Callable[[str], Any], *, objective: str = "tags") -> None:
         self._make_planner = make_planner  # the registry's, for the rivals (it imports this module)
+        self.objective = objective  # "tags": most tags, then least travel; "distance": see above
+        if objective == "distance":
+            self.name = "hindsight-distance"
         self._session: Any = None
         self._plan: list[tuple[float, float]] | None = None
         self._rng: np.random.Generator | None = None
@@ -85,6 +97,8 @@ class HindsightPlanner:
                              "rlsar evaluate): it needs the simulated session")
         if self._plan is None:
             best = self._search()
+            if self.objective == "distance":
+                best = self._shortest(best)
             self._plan, self.source = list(best.setpoints), best.source
         if not self._plan:  # the search ran out of steps: stay where we are
             return state.antenna
@@ -125,6 +139,47 @@ class HindsightPlanner:
                     kept.append((key, child, plan))
                     kept.sort(key=lambda item: item[0])
                     del kept[BEAM_WIDTH:]  # a session copy is tens of MB: keep only the beam alive
+            beam = [(child, plan.setpoints) for _, child, plan in kept]
+        return best
+
+    def _shortest(self, bound: _Plan) -> _Plan:
+        """The shortest flight found that localizes at least as many tags as ``bound``."""
+        root = _fork(self._session)
+        goal = bound.converged
+        best = bound
+        start = sum(e.converged for e in root.estimates)
+        if goal <= start:
+            return best
+        grid = setpoint_grid(root.settings.track)
+        truth = {t.epc: (t.x, t.y) for t in root.scanner.scene.tags}
+        (x0, x1), (y0, y1) = root.settings.track.x, root.settings.track.y
+        beam: list[tuple[Any, list[tuple[float, float]]]] = [(root, [])]
+        while beam:
+            per_tag = best.distance_m / max(1, goal - start)  # what a tag costs the best plan
+            kept: list[tuple[float, Any, _Plan]] = []
+            for session, seq in beam:
+                here = session.scanner.position
+                open_tags = [truth[e.epc] for e in session.estimates
+                             if not e.converged and e.epc in truth]
+                above = [(min(max(x, x0), x1), min(max(y, y0), y1)) for x, y in open_tags]
+                for c in grid + above:
+                    step = math.dist(here, c)
+                    if step < 1e-6 or session.distance_m + step >= best.distance_m:
+                        continue  # nowhere to go, or no shorter than the best found
+                    child = _fork(session)
+                    child.advance(c)
+                    done = sum(e.converged for e in child.estimates)
+                    plan = _Plan(seq + [c], child.distance_m, done, child.all_converged,
+                                 "distance search")
+                    if done >= goal:
+                        best = plan  # shorter, by the pruning above
+                        continue
+                    if child.done:
+                        continue
+                    score = plan.distance_m + (goal - done) * per_tag
+                    kept.append((score, child, plan))
+                    kept.sort(key=lambda item: item[0])
+                    del kept[DISTANCE_BEAM_WIDTH:]  # session copies are large: keep the beam only
             beam = [(child, plan.setpoints) for _, child, plan in kept]
         return best
 

@@ -29,6 +29,12 @@ def _hindsight() -> Planner:
     return HindsightPlanner(make_planner)
 
 
+def _distance_bound() -> Planner:
+    from rlsar.planning.hindsight import HindsightPlanner
+
+    return HindsightPlanner(make_planner, objective="distance")
+
+
 def _lookahead() -> Planner:
     from rlsar.planning.lookahead import LookaheadPlanner
 
@@ -37,6 +43,7 @@ def _lookahead() -> Planner:
 
 _FACTORIES["ppo"] = _ppo
 _FACTORIES["hindsight"] = _hindsight
+_FACTORIES["hindsight-distance"] = _distance_bound
 _FACTORIES["lookahead"] = _lookahead
 
 
