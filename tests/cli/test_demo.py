@@ -43,3 +43,18 @@ def test_a_demo_that_fails_midway_leaves_its_folder_as_it_was(tmp_path, monkeypa
     (run,) = inv.runs()
     inv.close()
     assert run["finished_at"] is not None and "No space left on device" in run["aborted"]
+
+
+def test_the_demo_names_rerun_by_its_path_when_it_is_not_on_path(tmp_path, monkeypatch):
+    """rerun comes with the venv: 'open with: rerun …' failed where .venv/bin is not on PATH."""
+    import shutil
+    import sys
+
+    from rlsar.cli import simulation
+
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    (tmp_path / "rerun").write_text("#!/bin/sh\n")
+    monkeypatch.setattr(sys, "executable", str(tmp_path / "python"))
+    assert simulation._rerun_command() == str(tmp_path / "rerun")
+    (tmp_path / "rerun").unlink()
+    assert simulation._rerun_command() == "rerun (pip install rerun-sdk)"
