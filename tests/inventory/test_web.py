@@ -80,6 +80,7 @@ def test_the_api_serves_sites_tags_search_history_and_moved(inventory_db):
         assert set(tags) == {"A1", "B2"} and tags["A1"]["label"] == "sweater"
         assert tags["A1"]["on"] == "front table" and tags["B2"]["on"] is None  # B2 left shelf-b
         assert (tags["A1"]["state"], tags["B2"]["state"]) == ("localized", "moved")
+        assert tags["A1"]["region_source"] == "simulation"  # calibrated's region: no site fit
         assert tags["B2"]["localized"] and abs(tags["B2"]["x"] - 0.8) < 0.3
         assert [t["epc"] for t in client.get("/api/tags?q=shoe").json()] == ["B2"]  # by label
         assert [t["epc"] for t in client.get("/api/tags?q=a1").json()] == ["A1"]  # by EPC
@@ -392,6 +393,7 @@ def test_the_page_in_a_real_browser_on_a_desktop_and_a_phone(tmp_path):
             page.wait_for_selector("#card:not([hidden])", timeout=5_000)
             card = page.inner_text("#card")
             assert "Missing:" in card and "on front table" in card, card
+            assert "a fit in simulation, not on this site" in card, card
             assert re.search(r"Last heard \d+ (s|min) ago", card), card
             _screenshot(page, tmp_path, "map-desktop")
             phone.wait_for_selector("#map g.tag.missing[data-epc=A1]", timeout=8_000)

@@ -75,6 +75,7 @@ class TagRecord:
     move: MoveRecord | None = None
     missing: bool = False
     on: str | None = None
+    region_source: str | None = None
 
     @property
     def state(self) -> str:
@@ -103,6 +104,7 @@ def tag_json(t: TagRecord) -> dict[str, Any]:
             "z": rounded_mm(t.z), "region": [rounded_mm(v) for v in region],
             "interval": [rounded_mm(v) for v in (t.cx, t.cy, t.cz)],
             "state": t.state, "on": t.on, "localized": t.localized, "missing": t.missing,
+            "region_source": t.region_source,
             "converged_at": t.converged_at,
             "converged_at_iso": iso_time(t.converged_at), "moved": t.moved,
             "move": move_json(t.move) if t.move is not None else None,

@@ -286,7 +286,8 @@ class Inventory:
         ``missing_after`` latest complete runs (finished, not aborted) is
         missing: a run cut short proves nothing about what it did not hear.
         Each tag is named by the furniture its position lies on, from the
-        track's newest scene.
+        track's newest scene, and carries where the region of the run that placed
+        it was fitted (``[sar] region_source``: a simulation, or a site fit).
         """
         where, params = place_filter(store, track, "p.")
         open_moves = {(m.store, m.track, m.epc): m for m in self.moves(store, track)}
@@ -294,9 +295,10 @@ class Inventory:
         with self.engine.read() as tx:
             rows = tx.execute(
                 "SELECT p.epc, p.x, p.y, p.z, p.cx, p.cy, p.cz, p.converged_at, p.last_seen, "
-                "p.store, p.track, p.region_cx, p.region_cy, p.region_cz, g.label, p.first_seen "
-                f"FROM placements p LEFT JOIN tags g ON g.epc = p.epc{where} "
+                "p.store, p.track, p.region_cx, p.region_cy, p.region_cz, g.label, p.first_seen, "
+                f"p.converged_run FROM placements p LEFT JOIN tags g ON g.epc = p.epc{where} "
                 "ORDER BY p.epc, p.store, p.track", params)
+        sources = self._region_sources({r[16] for r in rows if r[16] is not None})
         out = []
         for r in rows:
             place = (r[9], r[10])
@@ -304,8 +306,19 @@ class Inventory:
             missing = r[1] is not None and cutoff is not None and r[8] < cutoff
             out.append(TagRecord(*r[0:11], tuple(r[11:14]), r[14], r[15],
                                  open_moves.get((*place, r[0])), missing,
-                                 furniture_under(r[1], r[2], furniture.get(place, ()))))
+                                 furniture_under(r[1], r[2], furniture.get(place, ())),
+                                 sources.get(r[16])))
         return out
+
+    def _region_sources(self, run_ids: set[int]) -> dict[int, str]:
+        """Where each run's region was fitted, from the settings it kept (older runs: none)."""
+        ids = sorted(run_ids)
+        with self.engine.read() as tx:
+            rows = tx.execute(f"SELECT id, settings FROM runs WHERE id IN "
+                              f"({','.join('?' * len(ids))})", ids) if ids else []
+        sources = {int(i): (json.loads(k) if k else {}).get("sar", {}).get("region_source")
+                   for i, k in rows}
+        return {i: v for i, v in sources.items() if isinstance(v, str)}
 
     def _track_context(self, store: str | None, track: str | None, missing_after: int
                        ) -> tuple[dict[tuple[str, str], float], dict[tuple[str, str], list]]:
