@@ -26,6 +26,7 @@ def test_a_demo_that_fails_midway_leaves_its_folder_as_it_was(tmp_path, monkeypa
     from rlsar.experiments import episode
 
     (tmp_path / "result.json").write_text('{"an": "earlier demo"}')
+    (tmp_path / f".{tmp_path.name}-partial-killed").mkdir()  # what a kill -9 left behind
 
     def fails_midway(scene, settings, planner, seed, *, listeners, record):
         record.mkdir(parents=True)

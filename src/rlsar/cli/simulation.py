@@ -206,14 +206,17 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
     """Simulated end-to-end localization of the thesis store, with results in a folder.
 
     The files are made in a hidden folder inside OUT and moved in at the end, so a
-    demo that fails midway leaves OUT as it was; the inventory (OUT/inventory.sqlite)
-    takes each scan as it comes and keeps earlier demos' runs.
+    demo that fails midway leaves OUT as it was (one killed outright leaves that folder,
+    which the next demo removes); the inventory (OUT/inventory.sqlite) takes each scan
+    as it comes and keeps earlier demos' runs.
     """
     import shutil
     import tempfile
 
     settings = load_settings(config_path)
     out.mkdir(parents=True, exist_ok=True)
+    for left in out.glob(f".{out.name}-partial-*"):  # a demo killed (-9) before its end
+        shutil.rmtree(left, ignore_errors=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}-partial-", dir=out))
     try:
         result = _demo_files(staging, settings, planner, seed, db_path or out / "inventory.sqlite")
