@@ -3,7 +3,7 @@
     git clone https://github.com/dapowan/AdaRF      # the data and its authors' code
     pip install scipy                                # their code needs it; rlsar does not
     python tools/adarf.py ADARF_DIR [DATASETS] [WORKERS]
-    python tools/adarf.py site ADARF_DIR OUT [DATASETS] [WORKERS] [VOXEL_M]  # the site fit (tools/adarf_site.py)
+    python tools/adarf.py site ADARF_DIR OUT [DATASETS] [WORKERS] [VOXEL_M]   # tools/adarf_site.py
 
 AdaRF's test sets (default datasets 2, 3, 4 and 5) hold real Impinj reads of
 tags in a vertical plane in front of an antenna that stops at 50 points 2 cm
