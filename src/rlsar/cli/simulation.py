@@ -148,7 +148,6 @@ def _track_size(text: str) -> tuple[float, float]:
 def _rerun_command() -> str:
     """How to start rerun's viewer from here: its path when it is not on PATH (a venv's bin)."""
     import shutil
-    import sys
 
     if shutil.which("rerun"):
         return "rerun"

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from rlsar.inventory.records import LENGTH_COLUMNS, TagRecord, iso_time, rounded_mm
+from rlsar.inventory.records import LENGTH_COLUMNS, STATES, TagRecord, iso_time, rounded_mm
 from rlsar.inventory.store import ESTIMATE_COLUMNS, Inventory, place_filter
 from rlsar.records.files import atomic_path
 
@@ -26,8 +26,7 @@ def stock_row(t: TagRecord) -> list[Any]:
 
 def stock_rows(tags: Sequence[TagRecord]) -> list[list[Any]]:
     """The current stock, missing items first, then moved, localized and seen, each by item."""
-    order = {"missing": 0, "moved": 1, "localized": 2, "seen": 3}
-    return [stock_row(t) for t in sorted(tags, key=lambda t: (order[t.state], t.label or "",
+    return [stock_row(t) for t in sorted(tags, key=lambda t: (STATES.index(t.state), t.label or "",
                                                               t.epc, t.store, t.track))]
 
 
