@@ -138,6 +138,9 @@ class SarConfig:
     # [m] the farthest a tag is heard from, horizontally: each tag's hologram covers only the
     # grid within it of its first scan's reads (its read zone); inf: the whole region
     read_range_m: float = math.inf
+    # blocks of the aperture the refined peak's jackknife leaves out one at a time; the region is
+    # then at least the box its spread gives at region_level (docs/pipeline.md, "Region"); 0: off
+    region_jackknife_blocks: int = 0
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -190,6 +193,13 @@ class SarConfig:
         _positive("sar.max_memory_mb", self.max_memory_mb)
         if not (math.isfinite(self.refine_cache_mb) and self.refine_cache_mb >= 0):
             raise ConfigError(f"sar.refine_cache_mb: a size of 0 MiB or more, got {self.refine_cache_mb}")
+        k = self.region_jackknife_blocks
+        if isinstance(k, bool) or not isinstance(k, int) or not (k == 0 or 2 <= k <= 64):
+            raise ConfigError(f"sar.region_jackknife_blocks: 0 (off) or a whole number of blocks "
+                              f"from 2 to 64, got {k!r}")
+        if k and not self.refine:
+            raise ConfigError("sar.region_jackknife_blocks: needs sar.refine = true (the jackknife "
+                              "leaves blocks out of the refinement's sums)")
         if not self.read_range_m > 0:
             raise ConfigError(f"sar.read_range_m: a distance above 0 m (inf: no limit), got "
                               f"{self.read_range_m}")

@@ -25,7 +25,6 @@ import numpy as np
 
 from rlsar.config import load_settings
 from rlsar.experiments.episode import run_episode
-from rlsar.sar.confidence import unscaled_box
 from rlsar.session import StepEvent
 from rlsar.sim.scene import random_scene
 from rlsar.workers import single_threaded_children
@@ -77,7 +76,7 @@ def _episode(args: tuple[str, str, int, int]) -> np.ndarray:
         for e in event.estimates:
             if e.position is None:
                 continue
-            half_box = unscaled_box(e.region, settings.sar, e.coherence)
+            half_box = np.asarray(e.half_box)
             score = float(np.max(np.abs(np.subtract(e.position, truth[e.epc])) / half_box))
             rows.append((event.step, score, float(e.converged), e.coherence))
 

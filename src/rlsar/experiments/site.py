@@ -42,7 +42,7 @@ import numpy as np
 from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.errors import InputDataError
 from rlsar.records import ScanLog, read_recording, read_scene
-from rlsar.sar.confidence import region_sizes, unscaled_box
+from rlsar.sar.confidence import region_sizes
 from rlsar.sar.localizer import Localizer
 from rlsar.sar.preprocess import synchronise
 
@@ -183,13 +183,18 @@ def fit_phase_centre(recordings: Sequence[SiteRecording], settings: Settings,
 
 @dataclass(frozen=True)
 class TagScore:
-    """One located reference tag: its error [m] per axis, the box's half-sizes [m], coherence."""
+    """One located reference tag: its error [m] per axis, the box's half-sizes [m], coherence.
+
+    ``spread`` is the peak's jackknife standard error [m] (:mod:`rlsar.sar.jackknife`), zeros
+    where none was summed.
+    """
 
     recording: str
     epc: str
     error: tuple[float, float, float]
     half_box: tuple[float, float, float]
     coherence: float
+    spread: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def scores(self) -> np.ndarray:
@@ -203,10 +208,10 @@ def score_recording(rec: SiteRecording, settings: Settings) -> list[TagScore]:
     for e in Localizer(settings, sorted(rec.truth)).update(rec.log):
         if e.position is None or not all(math.isfinite(v) for v in e.region):
             continue
-        half = unscaled_box(e.region, settings.sar, e.coherence)
+        half = e.half_box
         err = np.subtract(e.position, rec.truth[e.epc])
         out.append(TagScore(rec.name, e.epc, tuple(float(v) for v in err),
-                            tuple(float(v) for v in half), float(e.coherence)))
+                            tuple(float(v) for v in half), float(e.coherence), e.spread))
     return out
 
 
@@ -270,7 +275,7 @@ def with_site(settings: Settings, offset: Sequence[float], spread: Spread | None
 
 def held(score: TagScore, settings: Settings) -> bool:
     """Whether the region the settings give this tag's box holds its true position."""
-    half = np.asarray(region_sizes(score.half_box, settings.sar, score.coherence)) / 2
+    half = np.asarray(region_sizes(score.half_box, settings.sar, score.coherence, score.spread)) / 2
     return bool(np.all(np.abs(score.error) <= half + 1e-12))
 
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from rlsar.config import ConvergenceConfig, SarConfig
 from rlsar.sar.hologram import VoxelGrid
+from rlsar.sar.jackknife import t_quantile
 
 Box = tuple[float, float, float]
 LINE_TOLERANCE_M = 1e-4  # [m] spread across the principal axis below which reads lie on a line
@@ -115,23 +116,26 @@ def region_scale(sar: SarConfig, coherence: float = math.nan) -> float:
     return region_sigma(sar, coherence) * NormalDist().inv_cdf((1.0 + per_axis) / 2.0)
 
 
-def region_sizes(half_box: Box, sar: SarConfig, coherence: float = math.nan) -> Box:
+def region_sizes(half_box: Box, sar: SarConfig, coherence: float = math.nan,
+                 spread: Box = (0.0, 0.0, 0.0)) -> Box:
     """The region's full sizes (c_x, c_y, c_z) [m]: the box scaled to the coverage.
 
     ``[sar] region_axis_factors`` stretches σ per axis (a site fit on surveyed
     tags measures that a real room errs more along one axis than another), and
     ``region_margin_m`` adds a floor to each half-size: on real reads the
-    hologram's box can be centimetres where the error is decimetres.
+    hologram's box can be centimetres where the error is decimetres. Along an
+    axis where the peak's jackknife ``spread`` (:mod:`rlsar.sar.jackknife`)
+    says more, the region is Student's interval of that standard error (K − 1
+    degrees of freedom for K blocks) at the same per-axis coverage: the
+    session's own reads widen it where the fitted σ does not hold.
     """
     k = 2.0 * region_scale(sar, coherence)
+    blocks = sar.region_jackknife_blocks
+    z = 2.0 * t_quantile(sar.region_level ** (1.0 / 3.0), blocks - 1) if blocks >= 2 else 0.0
     (fx, fy, fz), (mx, my, mz) = sar.region_axis_factors, sar.region_margin_m
-    return (k * fx * half_box[0] + 2 * mx, k * fy * half_box[1] + 2 * my, k * fz * half_box[2] + 2 * mz)
-
-
-def unscaled_box(region: Box, sar: SarConfig, coherence: float = math.nan) -> np.ndarray:
-    """The box half-sizes [m] a region was scaled from: :func:`region_sizes` undone."""
-    k = 2.0 * region_scale(sar, coherence) * np.asarray(sar.region_axis_factors)
-    return (np.asarray(region) - 2.0 * np.asarray(sar.region_margin_m)) / k
+    return (max(k * fx * half_box[0] + 2 * mx, z * spread[0]),
+            max(k * fy * half_box[1] + 2 * my, z * spread[1]),
+            max(k * fz * half_box[2] + 2 * mz, z * spread[2]))
 
 
 def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> float:

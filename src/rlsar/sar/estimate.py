@@ -18,7 +18,9 @@ class TagEstimate:
     ``interval`` (c_x, c_y, c_z) and ``dop`` are the thesis' quantities (the
     −0.75 dB span of voxel centres, eq. 3.11–3.12); ``region`` holds the full
     sizes of the box, centred on ``position``, that holds the tag with the
-    configured coverage (:mod:`rlsar.sar.confidence`). ``converged`` is
+    configured coverage (:mod:`rlsar.sar.confidence`), scaled from ``half_box``
+    and at least the interval of the jackknife's ``spread`` where one was
+    summed (:mod:`rlsar.sar.jackknife`). ``converged`` is
     eq. 3.13 on the box ``[convergence] box`` names. ``position`` is ``None``
     while the tag has no valid coherent group; then the interval, region and
     DoP are infinite and the tag is not converged.
@@ -34,6 +36,8 @@ class TagEstimate:
     region: tuple[float, float, float] = (math.inf, math.inf, math.inf)
     combine: str = "clusters"  # how its reads were summed: "clusters", "channels" or "coherent"
     coherence: float = math.nan  # the refined peak over the most it could be (Refined.coherence)
+    half_box: tuple[float, float, float] = (math.inf, math.inf, math.inf)  # [m] what region scales
+    spread: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m] the peak's jackknife standard error
 
     def box(self, which: str) -> tuple[float, float, float]:
         """The sizes eq. 3.13 bounds: ``"interval"`` (the thesis) or ``"region"``."""

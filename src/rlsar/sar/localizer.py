@@ -45,6 +45,7 @@ from rlsar.sar.hologram import (
     floor_kernel,
     grow_cluster,
 )
+from rlsar.sar.jackknife import jackknife_axes, peak_spread
 from rlsar.sar.offsets import ChannelKey, OffsetTable, fit_offsets, given_offsets
 from rlsar.sar.preprocess import prepare
 from rlsar.sar.refine import Refined, Refiner
@@ -266,8 +267,8 @@ class Localizer:
                 if refined.lobes is None:  # no channel of this tag has an offset
                     state.coherent = (self._table_version, est)
                 else:
-                    state.coherent = (self._table_version,
-                                      self._finish(epc, state, refined, "coherent"))
+                    state.coherent = (self._table_version, self._finish(
+                        epc, state, refined, "coherent", self.offsets.rotation))
             out.append(state.coherent[1])
         return out
 
@@ -312,8 +313,15 @@ class Localizer:
         state.estimate = est
         return est
 
-    def _finish(self, epc: str, state: TagState, refined: Refined, mode: str) -> TagEstimate:
-        """The estimate at the (refined) peak: interval, region, DoP and eq. 3.13 (thesis §3.2.4)."""
+    def _finish(self, epc: str, state: TagState, refined: Refined, mode: str,
+                rotation: Mapping[ChannelKey, complex] | None = None) -> TagEstimate:
+        """The estimate at the (refined) peak: interval, region, DoP and eq. 3.13 (thesis §3.2.4).
+
+        With ``[sar] region_jackknife_blocks``, a region within the size bounds of
+        eq. 3.13 is widened where the peak's jackknife spread says more
+        (:mod:`rlsar.sar.jackknife`); a region already past them is left as it
+        is (the tag stays open either way), which spares the jackknife's sums.
+        """
         position, lobes = refined.position, refined.lobes
         sar = self.settings.sar
         antenna = state.antenna_xyz()
@@ -327,11 +335,20 @@ class Localizer:
         region = region_sizes(half_box, sar, refined.coherence)
         dop = dilution_of_precision(antenna, position)
         criteria = self.settings.convergence
+        spread = (0.0, 0.0, 0.0)
+        if sar.region_jackknife_blocks and lobes is not None and is_converged(region, 0.0, criteria):
+            counted = [c for c in state.refine_clusters if c.counted
+                       and (rotation is None or (c.key is not None and c.key[1:] in rotation))]
+            spread = peak_spread(jackknife_axes(self.settings, position), [c.parts for c in counted],
+                                 [c.key for c in counted], [c.weight for c in counted],
+                                 sar.region_jackknife_blocks, self._kernel, self._bin_m, rotation)
+            region = region_sizes(half_box, sar, refined.coherence, spread)
         box = region if criteria.box == "region" else interval
         return TagEstimate(
             epc, (float(position[0]), float(position[1]), float(position[2])),
             interval, dop, is_converged(box, dop, criteria), state.reads,
             int(antenna.shape[0]), region, mode, refined.coherence,
+            tuple(float(v) for v in half_box), spread,
         )
 
     def _refine(self, state: TagState, centres: list[np.ndarray],
