@@ -8,8 +8,8 @@ principal axis, the refined hologram (eq. 3.9, or the coherent sum of eq. 3.8)
 is summed on the refinement grid around the estimate with each block left out
 in turn, and the spread of those K peaks is the jackknife's standard error of
 the peak along each axis (docs/pipeline.md, "Region"). The grid reaches
-farther than the refinement's (±3 voxels, 4 points per voxel): a peak without
-a block can land beyond the lobe the refinement measured.
+farther than the refinement's ±1 voxel: a peak without a block can land beyond
+the lobe the refinement measured.
 """
 
 from __future__ import annotations
@@ -26,17 +26,21 @@ from rlsar.sar.offsets import ChannelKey
 
 Box = tuple[float, float, float]
 Kernel = Callable[[np.ndarray, CoherentGroups], np.ndarray]
-SPAN_VOXELS = 3  # the jackknife grid reaches this many voxels either side of the estimate
-STEPS_PER_VOXEL = 3  # and has this many points per voxel along each axis
+POINTS_PER_AXIS = 19  # the jackknife grid's points along each axis (9 either side of the estimate)
 
 
 def jackknife_axes(settings: Settings, centre: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The jackknife grid's coordinates along x, y and z around ``centre`` [m], inside the region."""
-    g, r = settings.grid, settings.region
+    """The jackknife grid's coordinates along x, y and z around ``centre`` [m], inside the region.
+
+    It reaches eq. 3.13's bound on each axis (c_x, c_y, c_z) either side of the
+    estimate: a peak that moves farther makes the region too wide to converge
+    whatever else it holds. So its reach is the same on any voxel grid.
+    """
+    r, c = settings.region, settings.convergence
+    half = POINTS_PER_AXIS // 2
     axes = []
-    for c, d, (lo, hi) in zip(centre, (g.dx, g.dy, g.dz), (r.x, r.y, r.z), strict=True):
-        axis = c + d * np.arange(-SPAN_VOXELS * STEPS_PER_VOXEL,
-                                 SPAN_VOXELS * STEPS_PER_VOXEL + 1) / STEPS_PER_VOXEL
+    for at, reach, (lo, hi) in zip(centre, (c.cx, c.cy, c.cz), (r.x, r.y, r.z), strict=True):
+        axis = at + reach * np.arange(-half, half + 1) / half
         axes.append(axis[(axis >= lo - 1e-9) & (axis <= hi + 1e-9)])
     return tuple(axes)
 
@@ -146,9 +150,9 @@ def peak_spread(axes: Sequence[np.ndarray], parts: Sequence[Sequence[RowRange]],
     amplitude = None if groups.amplitude is None else groups.amplitude[order]
     split = CoherentGroups(groups.positions[order], groups.phase_rad[order],
                            groups.wavenumber[order], offsets, amplitude=amplitude)
-    sums = np.asarray(kernel(points, bin_reads(split, bin_m)), dtype=np.complex128)
+    sums = np.asarray(kernel(points, bin_reads(split, bin_m)), dtype=np.complex64)  # as the kernel sums
     n_clusters = groups.n_groups
-    s = np.zeros((n_clusters, blocks, points.shape[0]), dtype=np.complex128)
+    s = np.zeros((n_clusters, blocks, points.shape[0]), dtype=np.complex64)  # channels × K × points × 8 B
     n = np.zeros((n_clusters, blocks))
     owner = cell[starts]
     s[owner // blocks, owner % blocks] = sums
