@@ -130,12 +130,22 @@ def region_sizes(half_box: Box, sar: SarConfig, coherence: float = math.nan,
     session's own reads widen it where the fitted σ does not hold.
     """
     k = 2.0 * region_scale(sar, coherence)
-    blocks = sar.region_jackknife_blocks
-    z = 2.0 * t_quantile(sar.region_level ** (1.0 / 3.0), blocks - 1) if blocks >= 2 else 0.0
+    jack = jackknife_half(spread, sar)
     (fx, fy, fz), (mx, my, mz) = sar.region_axis_factors, sar.region_margin_m
-    return (max(k * fx * half_box[0] + 2 * mx, z * spread[0]),
-            max(k * fy * half_box[1] + 2 * my, z * spread[1]),
-            max(k * fz * half_box[2] + 2 * mz, z * spread[2]))
+    return (max(k * fx * half_box[0] + 2 * mx, 2 * jack[0]),
+            max(k * fy * half_box[1] + 2 * my, 2 * jack[1]),
+            max(k * fz * half_box[2] + 2 * mz, 2 * jack[2]))
+
+
+def jackknife_half(spread: Box, sar: SarConfig) -> Box:
+    """Half-sizes [m] of Student's interval of the peak's jackknife standard error, per axis.
+
+    t at each axis' share level^(1/3) of ``region_level``, K − 1 degrees of
+    freedom for ``region_jackknife_blocks`` = K; zeros when the jackknife is off.
+    """
+    blocks = sar.region_jackknife_blocks
+    t = t_quantile(sar.region_level ** (1.0 / 3.0), blocks - 1) if blocks >= 2 else 0.0
+    return (t * spread[0], t * spread[1], t * spread[2])
 
 
 def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> float:
