@@ -102,18 +102,13 @@ def test_bad_site_recordings_are_one_line_naming_the_file(recordings, tmp_path, 
     assert not (tmp_path / "never.toml").exists()
 
 
-def test_tags_the_jackknife_already_holds_ask_nothing_of_the_fitted_spread():
-    from rlsar.experiments.site import TagScore, fit_spread, held, with_site
+def test_the_fitted_spread_holds_the_level_alone_whatever_the_jackknife_says():
+    from rlsar.experiments.site import TagScore, fit_spread
 
-    sar = load_settings("realistic").sar
     rng = np.random.default_rng(5)
     box = (0.02, 0.02, 0.05)
-    small = [TagScore("r", f"t{i}", tuple(rng.normal(0, 0.01, 3)), box, 0.9) for i in range(30)]
-    # five far-off tags whose blocks disagree: their jackknife interval holds them
-    wide = [TagScore("r", f"w{i}", (0.0, 0.0, 0.3), box, 0.9, (0.0, 0.0, 0.2)) for i in range(5)]
-    alone = fit_spread(small, 0.9, sar)
-    assert fit_spread(small + wide, 0.9, sar).sigma == pytest.approx(alone.sigma, rel=0.2)
-    blind = [TagScore(s.recording, s.epc, s.error, s.half_box, s.coherence) for s in wide]
-    assert fit_spread(small + blind, 0.9, sar).sigma > 3 * alone.sigma  # without it, σ must grow
-    settings = with_site(load_settings("realistic"), (0.0, 0.0, 0.0), fit_spread(small + wide, 0.9, sar))
-    assert all(held(s, settings) for s in wide)
+    tags = [TagScore("r", f"t{i}", tuple(rng.normal(0, 0.01, 3)), box, 0.9) for i in range(30)]
+    tags += [TagScore("r", f"w{i}", (0.0, 0.0, 0.3), box, 0.9) for i in range(5)]
+    seen = [TagScore(t.recording, t.epc, t.error, t.half_box, t.coherence, (0.0, 0.0, 0.2))
+            for t in tags]
+    assert fit_spread(seen, 0.9, 0.95) == fit_spread(tags, 0.9, 0.95)

@@ -39,10 +39,10 @@ from statistics import NormalDist
 
 import numpy as np
 
-from rlsar.config import SPEED_OF_LIGHT, SarConfig, Settings
+from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.errors import InputDataError
 from rlsar.records import ScanLog, read_recording, read_scene
-from rlsar.sar.confidence import jackknife_half, region_sizes
+from rlsar.sar.confidence import region_sizes
 from rlsar.sar.localizer import Localizer
 from rlsar.sar.preprocess import synchronise
 
@@ -236,7 +236,7 @@ class Spread:
     margins: tuple[float, float, float]  # [m]
 
 
-def fit_spread(scores: Sequence[TagScore], level: float, sar: SarConfig) -> Spread:
+def fit_spread(scores: Sequence[TagScore], level: float, region_level: float) -> Spread:
     """The spread that makes the region hold ``level`` of the tags, as small as it can be.
 
     Each axis' half-size is t·((1 − w)·r_a·box_a + w·e_a): r_a the ``level`` quantile of
@@ -244,29 +244,26 @@ def fit_spread(scores: Sequence[TagScore], level: float, sar: SarConfig) -> Spre
     sizes and a margin the site's errors size, t the split-conformal factor of the joint
     score (the worst axis). w is chosen among 0, 0.1 … 0.9 for the smallest mean region
     (each axis over its e_a): on real reads the hologram's box can be centimetres where the
-    error is decimetres, and a pure ratio then asks for metres. An axis that the jackknife's
-    interval already holds (``[sar] region_jackknife_blocks``) asks nothing of t: the region
-    is the larger of the two.
+    error is decimetres, and a pure ratio then asks for metres. The jackknife's interval
+    (``[sar] region_jackknife_blocks``) earns no credit here: it is not summed where the
+    fitted region is past eq. 3.13's bounds, and on AdaRF's sessions of eight channels it
+    held far fewer tags than on the training sessions of one (a fit that counted on it held
+    33 % of D2's test tags, not 81 %), so the fitted spread alone holds the level.
     """
     err = np.abs(np.array([t.error for t in scores]))
     box = np.maximum(np.array([t.half_box for t in scores]), 1e-6)
-    covered = err <= np.array([jackknife_half(t.spread, sar) for t in scores])
-    ratio, size = np.full(3, 1e-3), np.full(3, 1e-4)
-    for a in range(3):  # the shapes from the tags the jackknife leaves to σ
-        left = ~covered[:, a]
-        if left.any():
-            ratio[a] = max(float(np.quantile(err[left, a] / box[left, a], level)), 1e-3)
-            size[a] = max(float(np.quantile(err[left, a], level)), 1e-4)
+    ratio = np.maximum(np.quantile(err / box, level, axis=0), 1e-3)
+    size = np.maximum(np.quantile(err, level, axis=0), 1e-4)
     best = None
     for w in np.arange(0.0, 0.95, 0.1):
         unit = (1 - w) * ratio * box + w * size  # per tag and axis, before the factor t
-        t = max(_rank_quantile(np.max(np.where(covered, 0.0, err / unit), axis=1), level), 1e-3)
+        t = _rank_quantile(np.max(err / unit, axis=1), level)
         cost = float(np.mean(np.sum(t * unit / size, axis=1)))
         if best is None or cost < best[0] - 1e-12:
             best = (cost, w, t)
     _, w, t = best
     top = float(ratio.max())
-    return Spread(t * (1 - w) * top / _z(sar.region_level),
+    return Spread(t * (1 - w) * top / _z(region_level),
                   tuple(float(v / top) for v in ratio),  # type: ignore[arg-type]
                   tuple(float(t * w * v) for v in size))  # type: ignore[arg-type]
 
@@ -374,7 +371,7 @@ def calibrate_site(base: str, settings: Settings, folders: Sequence[str | Path],
         # the reads lined up better, the estimates did not improve: multipath or the tags' own
         # phase, not the antenna, moved the peak (seen in simulation, which has no offset)
         offset, axes, scores = (0.0, 0.0, 0.0), (False, False, False), base_by
-    spread = fit_spread([s for v in scores.values() for s in v], level, settings.sar)
+    spread = fit_spread([s for v in scores.values() for s in v], level, settings.sar.region_level)
     loro = []
     for rec in recordings if len(recordings) > 1 else ():
         others = [r for r in recordings if r.name != rec.name]
@@ -382,7 +379,7 @@ def calibrate_site(base: str, settings: Settings, folders: Sequence[str | Path],
         if not rest or not rec.truth:
             continue
         own_offset = fit_phase_centre(others, settings, axes)[0] if any(axes) else offset
-        left_out = with_site(settings, own_offset, fit_spread(rest, level, settings.sar))
+        left_out = with_site(settings, own_offset, fit_spread(rest, level, settings.sar.region_level))
         mine = score_recording(rec, left_out)
         errors = [float(np.linalg.norm(s.error)) for s in mine]
         loro.append((rec.name, len(mine), sum(held(s, left_out) for s in mine),
