@@ -4,12 +4,13 @@ The region's σ (:mod:`rlsar.sar.confidence`) is fitted in one room; in another
 the hologram can peak where the tag is not, by more than that σ allows. The
 reads themselves say how far: the tag's reads are split into ``[sar]
 region_jackknife_blocks`` blocks of equal read counts along the aperture's
-principal axis, the refined hologram (eq. 3.9, or the coherent sum of eq. 3.8)
-is summed on the refinement grid around the estimate with each block left out
-in turn, and the spread of those K peaks is the jackknife's standard error of
-the peak along each axis (docs/pipeline.md, "Region"). The grid reaches
-farther than the refinement's ±1 voxel: a peak without a block can land beyond
-the lobe the refinement measured.
+principal axis, the hologram (eq. 3.9, or the coherent sum of eq. 3.8) is
+summed on a grid around the estimate with each block left out in turn, and the
+spread of those K peaks is the jackknife's standard error of the peak along
+each axis (docs/pipeline.md, "Region"). The grid reaches farther than the
+refinement's ±1 voxel: a peak without a block can land beyond the lobe the
+refinement measured. No library here has Student's quantile (scipy is not a
+dependency of the core), so :func:`t_quantile` sums it in closed form.
 """
 
 from __future__ import annotations
