@@ -103,7 +103,7 @@ def test_bad_site_recordings_are_one_line_naming_the_file(recordings, tmp_path, 
 
 
 def test_the_fitted_spread_holds_the_level_alone_whatever_the_jackknife_says():
-    from rlsar.experiments.site import TagScore, fit_spread
+    from rlsar.experiments.site_spread import TagScore, fit_spread
 
     rng = np.random.default_rng(5)
     box = (0.02, 0.02, 0.05)
@@ -112,3 +112,26 @@ def test_the_fitted_spread_holds_the_level_alone_whatever_the_jackknife_says():
     seen = [TagScore(t.recording, t.epc, t.error, t.half_box, t.coherence, (0.0, 0.0, 0.2))
             for t in tags]
     assert fit_spread(seen, 0.9, 0.95) == fit_spread(tags, 0.9, 0.95)
+
+
+def test_a_fit_that_holds_fewer_left_out_tags_than_the_base_keeps_the_base_spread(tmp_path):
+    from rlsar.experiments.site import SiteFit
+    from rlsar.experiments.site_spread import Spread
+
+    def fit(base_held):
+        return SiteFit("realistic", 3, 30, 0.95, (True, True, True), (0.0, 0.0, 0.0), (0.5, 0.5),
+                       Spread(1.37, (0.5, 0.5, 1.0), (0.0, 0.0, 0.0)),
+                       (("a", 10, 9, 0.1), ("b", 10, 8, 0.1), ("c", 10, 9, 0.1)), base_held, 0.1)
+
+    kept = fit(0.9)  # the fit held 26 of 30 left out (86.7 %), the base 90 %
+    assert kept.keeps_base
+    (tmp_path / "kept.toml").write_text(kept.toml())
+    settings = load_settings(str(tmp_path / "kept.toml"))
+    assert settings.sar.region_sigmas == load_settings("realistic").sar.region_sigmas
+    assert settings.sar.region_source.startswith("simulation (a site check on 30 ")
+    fitted = fit(0.5)
+    assert not fitted.keeps_base
+    (tmp_path / "fitted.toml").write_text(fitted.toml())
+    settings = load_settings(str(tmp_path / "fitted.toml"))
+    assert settings.sar.region_sigma == pytest.approx(1.37) and settings.sar.region_sigmas == ()
+    assert settings.sar.region_source.startswith("site: 30 reference-tag sightings")
