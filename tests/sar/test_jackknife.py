@@ -1,6 +1,7 @@
 """The region's jackknife: the session's own reads widen it where the fitted spread does not hold."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -94,3 +95,28 @@ def test_a_block_of_the_aperture_that_hears_the_tag_elsewhere_widens_its_region(
     assert not a.converged  # too wide for eq. 3.13: the tag stays open for more reads
     error = np.abs(np.subtract(a.position, truth["A"]))
     assert np.all(error <= np.asarray(a.region) / 2)
+
+
+def test_in_coherent_mode_only_the_tag_whose_block_disagrees_is_widened():
+    tags = {"A": (0.8, 1.2, 0.9), "B": (1.6, 0.7, 0.5), "C": (2.2, 1.4, 0.3), "D": (1.2, 0.5, 1.1)}
+    offsets = np.random.default_rng(7).uniform(0, 2 * math.pi, len(FCC_CHANNELS_HZ))
+    kw = dict(frequency_hz=FCC_CHANNELS_HZ, hop_dwell_s=0.2, distance_noise_m=0.003,
+              channel_offsets=offsets)
+    log = path_log(tags, rng=np.random.default_rng(1), **kw)
+    ghost = path_log({**tags, "A": (0.8, 1.2, 1.3)}, rng=np.random.default_rng(1), **kw)
+    reads, fb = log.reads, log.feedback
+    at = np.column_stack([np.interp(reads.t, fb.t, fb.x), np.interp(reads.t, fb.t, fb.y),
+                          np.zeros(len(reads))])
+    is_a = reads.epc == "A"
+    block = np.full(len(reads), -1)
+    block[is_a] = aperture_blocks(at[is_a], 8)
+    phase = np.where(block == 7, ghost.reads.phase_rad, reads.phase_rad)
+    bent = ScanLog(fb, dataclasses.replace(reads, phase_rad=phase))
+    jack = load_settings("realistic").replace("sar", combine="coherent")
+    plain = jack.replace("sar", region_jackknife_blocks=0)
+    a = {e.epc: e for e in Localizer(jack).update(bent)}
+    b = {e.epc: e for e in Localizer(plain).update(bent)}
+    assert all(e.combine == "coherent" for e in a.values())  # the channels' offsets were fitted
+    assert b["A"].converged and not a["A"].converged and max(a["A"].spread) > 0.05
+    for epc in "BCD":  # their reads agree: the same region, converged
+        assert a[epc].region == b[epc].region and a[epc].converged
