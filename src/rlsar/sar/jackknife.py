@@ -123,7 +123,7 @@ def peak_spread(axes: Sequence[np.ndarray], parts: Sequence[Sequence[RowRange]],
                 keys: Sequence[GroupKey | None], weights: Sequence[float], blocks: int,
                 kernel: Kernel, bin_m: float,
                 rotation: Mapping[ChannelKey, complex] | None = None) -> Box:
-    """The jackknife standard error of the hologram's peak on ``points``, per axis [m].
+    """The jackknife standard error of the hologram's peak on the grid ``axes`` span, per axis [m].
 
     Args:
         axes: the jackknife grid's coordinates along x, y and z [m] (:func:`jackknife_axes`).
@@ -159,14 +159,14 @@ def peak_spread(axes: Sequence[np.ndarray], parts: Sequence[Sequence[RowRange]],
     s[owner // blocks, owner % blocks] = sums
     n[owner // blocks, owner % blocks] = np.diff(offsets)  # reads, as a cluster's n counts them
     whole, reads = s.sum(axis=1), n.sum(axis=1)
+    turn = None if rotation is None else np.array([rotation[k[1:]] for k in keys])
     peaks = np.zeros((blocks, 3))
     for b in range(blocks):
         left, count = whole - s[:, b], reads - n[:, b]
-        if rotation is None:  # eq. 3.9: each cluster at its own weight
+        if turn is None:  # eq. 3.9: each cluster at its own weight
             scale = np.where(count > 0, np.asarray(weights) / np.maximum(count, 1e-12), 0.0)
             hologram = scale @ np.abs(left)
         else:  # eq. 3.8 over every read, the channels' offsets taken out
-            turn = np.array([rotation[k[1:]] for k in keys])
             hologram = np.abs(turn @ left) / max(1e-12, count.sum())
         peaks[b] = grid_peak(hologram.reshape(shape), axes)
     sd = np.sqrt((blocks - 1) / blocks * ((peaks - peaks.mean(axis=0)) ** 2).sum(axis=0))
