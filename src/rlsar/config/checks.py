@@ -17,6 +17,11 @@ def _positive(name: str, value: float) -> None:
         raise ConfigError(f"{name}: must be positive, got {value}")
 
 
+def _fraction(name: str, value: float) -> None:
+    if not 0 <= value < 1:
+        raise ConfigError(f"{name}: must be in [0, 1), got {value}")
+
+
 def _increasing(name: str, span: Span) -> None:
     if not span[1] > span[0]:
         raise ConfigError(f"{name}: upper bound {span[1]} must exceed lower bound {span[0]}")

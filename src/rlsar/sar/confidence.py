@@ -20,9 +20,13 @@ import numpy as np
 from rlsar.config import ConvergenceConfig, SarConfig
 from rlsar.sar.hologram import VoxelGrid
 from rlsar.sar.jackknife import t_quantile
+from rlsar.sar.refine import local_maxima
 
 Box = tuple[float, float, float]
 LINE_TOLERANCE_M = 1e-4  # [m] spread across the principal axis below which reads lie on a line
+# a tag's aperture whose reads spread less than this across its principal axis (RMS, in λ) is a
+# line as far as its hologram's lobes go
+LINE_WAVELENGTHS = 0.25
 
 
 def confidence_interval(
@@ -86,6 +90,71 @@ def voxel_box(
     return (float(half[0]), float(half[1]), float(half[2]))
 
 
+def rival_lobes(hologram: np.ndarray, grid: VoxelGrid, ratio: float, estimate: np.ndarray,
+                edge: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """P_m's rival lobes: their centres [m], shape (r, 3), and their likelihoods over the peak's.
+
+    A rival is a local maximum (26-connected) whose likelihood is at least
+    ``ratio`` times the highest one's and whose voxel is not the estimate's
+    own (more than a voxel from it along some axis); voxels on the read
+    zone's cut ``edge`` are not lobes.
+    """
+    flat = hologram.ravel()
+    maxima = local_maxima(hologram.reshape(grid.shape))
+    if edge is not None:
+        maxima = maxima[~edge.ravel()[maxima]]
+    if maxima.size == 0:
+        return np.zeros((0, 3)), np.zeros(0)
+    height = flat[maxima] / flat[maxima].max()
+    rivals = maxima[height >= ratio]
+    ix, iy, iz = np.unravel_index(rivals, grid.shape)
+    centres = np.column_stack([grid.xs[ix], grid.ys[iy], grid.zs[iz]])
+    step = np.array([_step(grid.xs), _step(grid.ys), _step(grid.zs)])
+    away = np.any(np.abs(centres - estimate) > step + 1e-9, axis=1)
+    return centres[away], height[height >= ratio][away]
+
+
+def lobe_centroid(peak: np.ndarray, rivals: np.ndarray, heights: np.ndarray,
+                  power: float) -> np.ndarray:
+    """The centroid [m] of the peak (weight 1) and its rival lobes, each weighted by height^power.
+
+    Where the reads cannot tell which lobe holds the tag, the point that
+    minimises the expected squared error is the lobes' mean under the
+    likelihood, not the highest of them; the power tempers P_m into that
+    likelihood (P_m is a sum of magnitudes, far flatter than a probability).
+    """
+    weights = np.concatenate([[1.0], heights ** power])
+    return (weights[:, None] * np.vstack([peak, rivals])).sum(axis=0) / weights.sum()
+
+
+def on_a_line(positions: np.ndarray, width_m: float) -> bool:
+    """Whether antenna ``positions`` (n, 3) [m] lie on a line: RMS spread across it under ``width_m``.
+
+    On a line aperture (a rail along an aisle, one pass) the hologram's second
+    lobes can win over the tag's own, in depth and along the line; leaving
+    blocks of the aperture out does not show it, as every block hears the same
+    room. Real reads (AdaRF, docs/benchmarks.md) put the truth in such a lobe for
+    a tenth to a third of the tags. A track's second axis suppresses them.
+    """
+    if positions.shape[0] < 2:
+        return True
+    xy = positions[:, :2] - positions[:, :2].mean(axis=0)
+    across = float(np.linalg.eigvalsh(xy.T @ xy / positions.shape[0])[0])
+    return math.sqrt(max(0.0, across)) < width_m
+
+
+def _step(axis: np.ndarray) -> float:
+    return float(axis[1] - axis[0]) if axis.shape[0] > 1 else 0.0
+
+
+def rival_reach(rivals: np.ndarray, estimate: np.ndarray) -> Box:
+    """Half-sizes [m] of the box centred on ``estimate`` that reaches every rival lobe's centre."""
+    if rivals.shape[0] == 0:
+        return (0.0, 0.0, 0.0)
+    far = np.abs(rivals - estimate).max(axis=0)
+    return (float(far[0]), float(far[1]), float(far[2]))
+
+
 def region_sigma(sar: SarConfig, coherence: float = math.nan) -> float:
     """The spread σ of a tag's error over its box: one per configuration, or per coherence bin.
 
@@ -143,9 +212,17 @@ def jackknife_half(spread: Box, sar: SarConfig) -> Box:
     t at each axis' share level^(1/3) of ``region_level``, K − 1 degrees of
     freedom for ``region_jackknife_blocks`` = K; zeros when the jackknife is off.
     """
-    blocks = sar.region_jackknife_blocks
-    t = t_quantile(sar.region_level ** (1.0 / 3.0), blocks - 1) if blocks >= 2 else 0.0
+    t = jackknife_t(sar)
     return (t * spread[0], t * spread[1], t * spread[2])
+
+
+def jackknife_t(sar: SarConfig) -> float:
+    """Student's t at each axis' share level^(1/3) of ``region_level``, K − 1 degrees of freedom.
+
+    K is ``region_jackknife_blocks``; 0 when the jackknife is off.
+    """
+    blocks = sar.region_jackknife_blocks
+    return t_quantile(sar.region_level ** (1.0 / 3.0), blocks - 1) if blocks >= 2 else 0.0
 
 
 def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> float:

@@ -30,10 +30,15 @@ import numpy as np
 from rlsar.config import SPEED_OF_LIGHT, Settings
 from rlsar.records import ScanLog
 from rlsar.sar.confidence import (
+    LINE_WAVELENGTHS,
     confidence_interval,
     dilution_of_precision,
     is_converged,
+    lobe_centroid,
+    on_a_line,
     region_sizes,
+    rival_lobes,
+    rival_reach,
     voxel_box,
 )
 from rlsar.sar.estimate import TagEstimate
@@ -72,6 +77,7 @@ class Localizer:
         self._kernel = floor_kernel(KERNELS[settings.sar.kernel], settings)
         self._bin_m = settings.sar.bin_wavelengths * SPEED_OF_LIGHT / settings.radio.frequency_hz
         self._refiner = Refiner(settings, self._kernel, self._bin_m)
+        self._line_m = LINE_WAVELENGTHS * SPEED_OF_LIGHT / settings.radio.frequency_hz
         self._fixed_targets = targets is not None
         self._tags: dict[str, TagState] = {}
         self._tails: dict[GroupKey, ClusterTail] = {}
@@ -333,7 +339,6 @@ class Localizer:
             half_box = voxel_box(state.hologram, state.zone.grid, sar.region_ratio, position,
                                  (g.dx, g.dy, g.dz))
         region = region_sizes(half_box, sar, refined.coherence)
-        dop = dilution_of_precision(antenna, position)
         criteria = self.settings.convergence
         spread = (0.0, 0.0, 0.0)
         if sar.region_jackknife_blocks and lobes is not None and is_converged(region, 0.0, criteria):
@@ -343,6 +348,16 @@ class Localizer:
                                  [c.key for c in counted], [c.weight for c in counted],
                                  sar.region_jackknife_blocks, self._kernel, self._bin_m, rotation)
             region = region_sizes(half_box, sar, refined.coherence, spread)
+        if sar.region_rival_ratio and on_a_line(antenna, self._line_m):
+            rivals, heights = rival_lobes(state.hologram, state.zone.grid, sar.region_rival_ratio,
+                                          position, state.zone.edge)
+            peak = position
+            if sar.rival_centroid_power:
+                position = lobe_centroid(peak, rivals, heights, sar.rival_centroid_power)
+            reach = rival_reach(np.vstack([rivals, peak]), position)
+            region = (max(region[0], 2 * reach[0]), max(region[1], 2 * reach[1]),
+                      max(region[2], 2 * reach[2]))
+        dop = dilution_of_precision(antenna, position)
         box = region if criteria.box == "region" else interval
         return TagEstimate(
             epc, (float(position[0]), float(position[1]), float(position[2])),
