@@ -158,6 +158,14 @@ class SimConfig:
     multipath: bool = False  # floor reflection and shelf surfaces
     floor_reflection: float = 0.3  # amplitude reflection coefficient of the floor
     surface_reflection: float = 0.2  # amplitude reflection coefficient of furniture sides
+    channels_khz: tuple[float, ...] = ()  # [kHz] the hop set when hopping; (): FCC's 50 channels
+    # a tag within 0.5 m re-radiates what reaches it onto the tag read, with this amplitude
+    # relative to the direct wave at λ/4 apart, falling as 1/distance (docs/simulator.md); 0: off
+    tag_coupling: float = 0.0
+    # [rad] a tag's phase changes with the angle θ it is seen at: φ += β (1 − cos θ), β drawn per
+    # tag from a normal of this mean and the spread below (docs/simulator.md); 0, 0: off
+    tag_tilt_phase_rad: float = 0.0
+    tag_tilt_spread_rad: float = 0.0
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -175,6 +183,15 @@ class SimConfig:
                               f"period 1/feedback_hz ({1.0 / self.feedback_hz:g} s)")
         for key in ("floor_reflection", "surface_reflection"):
             _fraction(f"sim.{key}", getattr(self, key))
+        _fraction("sim.tag_coupling", self.tag_coupling)
+        if not (abs(self.tag_tilt_phase_rad) <= 2 * math.pi and 0 <= self.tag_tilt_spread_rad
+                <= 2 * math.pi):
+            raise ConfigError(f"sim.tag_tilt_phase_rad, sim.tag_tilt_spread_rad: a phase within ±2π "
+                              f"and a spread in [0, 2π], got {self.tag_tilt_phase_rad}, "
+                              f"{self.tag_tilt_spread_rad}")
+        for khz in self.channels_khz:
+            if not 840_000 <= khz <= 960_000:
+                raise ConfigError(f"sim.channels_khz: {khz:g} kHz is outside UHF RFID's 840–960 MHz")
 
     @staticmethod
     def preset_defaults(values: dict[str, Any]) -> dict[str, Any]:

@@ -120,6 +120,27 @@ class RadioModel:
                                        self.sim.surface_reflection)
         return h * h
 
+    def coupling(self, antenna: np.ndarray, tag: np.ndarray, neighbours: np.ndarray,
+                 r0: np.ndarray, wavenumber: np.ndarray) -> np.ndarray:
+        """One-way channel added by nearby tags that re-radiate onto the read one, complex (n,).
+
+        Each neighbour n (rows of ``neighbours``, shape (n, K, 3), NaN where a read's
+        tag has fewer) is a scatterer on the path antenna → n → tag, of amplitude
+        ``tag_coupling`` · (λ/4)/d at distance d from the tag (a dipole's near
+        field falls off about so), times r0 over the longer path:
+        Σ_n Γ_c (λ/4d)(r_0/(r_an + d)) e^{-jk(r_an + d − r_0)}.
+        """
+        gamma = self.sim.tag_coupling
+        if not gamma or neighbours.shape[1] == 0:
+            return np.zeros(r0.shape[0], dtype=np.complex128)
+        to_antenna = np.linalg.norm(antenna[:, None, :] - neighbours, axis=2)
+        to_tag = np.linalg.norm(tag[:, None, :] - neighbours, axis=2)
+        quarter = (0.5 * math.pi / wavenumber)[:, None]
+        extra = to_antenna + to_tag - r0[:, None]
+        term = (gamma * quarter / to_tag * (r0[:, None] / (to_antenna + to_tag))
+                * np.exp(-1j * wavenumber[:, None] * extra))
+        return np.nansum(term, axis=1)
+
     def _amplitude(self, dz: np.ndarray, r: np.ndarray) -> np.ndarray:
         return 10.0 ** (self.pattern_db(dz / r) / 20.0)
 

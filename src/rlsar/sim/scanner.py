@@ -24,6 +24,8 @@ from rlsar.sim.scene import check_scene_in_region, furniture_surfaces, settings_
 
 SIM_EPOCH_S = 1_767_225_600.0  # [s] 2026-01-01T00:00:00Z, the simulated clock's start
 PAUSE_BETWEEN_SCANS_S = 0.5  # [s] planner and link time between two scans
+COUPLING_RANGE_M = 0.5  # [m] tags farther apart than this do not couple (sim.tag_coupling)
+COINCIDENT_M = 0.01  # [m] tags closer than this are one spot (a survey listing two tags there)
 
 
 class SimScanner:
@@ -56,8 +58,14 @@ class SimScanner:
         self._unreported = np.zeros(n, dtype=bool)
         self._tag_offset = rng.uniform(0.0, 2.0 * math.pi, n)  # tag and cable phase θ
         sim = self.settings.sim
-        self._channel_offset = rng.uniform(0.0, 2.0 * math.pi, FCC_CHANNELS_HZ.size)
-        self._hop_order = rng.permutation(FCC_CHANNELS_HZ.size)
+        self._tilt = np.full(n, sim.tag_tilt_phase_rad)  # β of each tag; drawn only with a spread
+        if sim.tag_tilt_spread_rad:
+            self._tilt = rng.normal(sim.tag_tilt_phase_rad, sim.tag_tilt_spread_rad, n)
+        self._neighbours = _neighbours(self._tags, COUPLING_RANGE_M if sim.tag_coupling else 0.0)
+        self._channels_hz = (np.asarray(sim.channels_khz, dtype=np.float64) * 1e3
+                             if sim.channels_khz else FCC_CHANNELS_HZ)
+        self._channel_offset = rng.uniform(0.0, 2.0 * math.pi, self._channels_hz.size)
+        self._hop_order = rng.permutation(self._channels_hz.size)
         track = self.settings.track
         if start is None:
             first = tau_init(track)[0]
@@ -150,8 +158,8 @@ class SimScanner:
         if not self._hopping:
             return np.full(t.size, self.settings.radio.frequency_hz), np.zeros(t.size)
         slot = np.floor((t - SIM_EPOCH_S) / self.settings.sim.dwell_s).astype(np.int64)
-        channel = self._hop_order[slot % FCC_CHANNELS_HZ.size]
-        return FCC_CHANNELS_HZ[channel], self._channel_offset[channel]
+        channel = self._hop_order[slot % self._channels_hz.size]
+        return self._channels_hz[channel], self._channel_offset[channel]
 
     def _reads(self, t: np.ndarray, tag: np.ndarray, xy: np.ndarray) -> Reads:
         sim = self.settings.sim
@@ -170,13 +178,31 @@ class SimScanner:
         channel = None
         if sim.multipath:
             channel = self.radio.multipath(antenna, tag_xyz, r, k)
+        if sim.tag_coupling:
+            one_way = 1.0 + self.radio.coupling(antenna, tag_xyz, self._neighbours[tag], r, k)
+            channel = one_way * one_way * (1.0 if channel is None else channel)
+        if channel is not None:
             rssi += 20.0 * np.log10(np.maximum(np.abs(channel), 1e-6))
         kept = rng.random(n) < readability(rssi)  # t_r, eq. 4.1
         tag, r, k, freq = tag[kept], r[kept], k[kept], freq[kept]
         phase = 2.0 * k * r + self._tag_offset[tag] + rng.normal(0.0, sim.phase_noise_rad, r.size)
+        phase += self._tilt[tag] * (1.0 - (diff[:, 2] / r_true)[kept])  # β (1 − cos θ)
         if self._hopping:
             phase += channel_offset[kept]
         if channel is not None:
             phase -= np.angle(channel[kept])
         phase = np.mod(phase, self.settings.radio.phase_period_rad)
         return Reads.from_columns(t[kept], self._epcs[tag], np.round(rssi[kept], 1), phase, freq)
+
+
+def _neighbours(tags: np.ndarray, within_m: float) -> np.ndarray:
+    """Per tag, the positions of the other tags within ``within_m``, shape (m, K, 3), NaN-padded."""
+    if within_m <= 0 or tags.shape[0] < 2:
+        return np.full((tags.shape[0], 0, 3), np.nan)
+    apart = np.linalg.norm(tags[:, None, :] - tags[None, :, :], axis=2)
+    near = (apart <= within_m) & (apart > COINCIDENT_M)  # two tags on one spot: no coupling
+    out = np.full((tags.shape[0], max(1, int(near.sum(axis=1).max())), 3), np.nan)
+    for i in range(tags.shape[0]):
+        j = np.flatnonzero(near[i])
+        out[i, :j.size] = tags[j]
+    return out
