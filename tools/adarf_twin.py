@@ -24,6 +24,7 @@ from rlsar.records import ScanLog, read_recording, read_scene
 from rlsar.sar.localizer import Localizer
 from rlsar.sim.scanner import SimScanner
 
+
 def _errors(settings, log: ScanLog, truth: dict[str, np.ndarray]) -> list[tuple[float, float]]:
     """(2D error, signed depth error) [m] of each located tag."""
     out = []
