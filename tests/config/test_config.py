@@ -160,7 +160,7 @@ def test_extends_follows_a_chain_of_files_relative_to_each(tmp_path):
     ({"a.toml": "extends = 3\n"}, "extends must name a configuration"),
     ({"a.toml": 'extends = "realstic"\n'},
      "realstic: configuration file not found (built-in configurations: thesis, calibrated, "
-     "realistic)"),
+     "realistic, rough)"),
     ({"a.toml": 'extends = "b.toml"\n', "b.toml": "[grid]\ndx = -1\n"}, "b.toml: grid.dx"),
 ])
 def test_a_bad_chain_is_one_line_naming_the_file(tmp_path, files, needle):
@@ -195,7 +195,7 @@ def test_the_store_time_zone_is_an_iana_name_or_empty(tmp_path):
     assert load_settings(None).site.timezone == ""
 
 
-@pytest.mark.parametrize("name", ["thesis", "calibrated", "realistic"])
+@pytest.mark.parametrize("name", ["thesis", "calibrated", "realistic", "rough"])
 def test_settings_written_as_toml_read_back_the_same_over_any_base(tmp_path, name):
     """A recording's settings.toml: every key, so it reproduces the settings whatever it lies over."""
     from rlsar.config.loading import settings_to_toml
@@ -203,7 +203,7 @@ def test_settings_written_as_toml_read_back_the_same_over_any_base(tmp_path, nam
     settings = load_settings(name)
     path = tmp_path / "settings.toml"
     path.write_text(settings_to_toml(settings, ("a comment",)))
-    for base in ("thesis", "calibrated", "realistic"):
+    for base in ("thesis", "calibrated", "realistic", "rough"):
         assert load_settings(str(path), base=base) == settings, base
 
 

@@ -68,3 +68,10 @@ def test_the_error_sources_are_off_by_default_and_then_change_nothing():
     s = load_settings("realistic")
     assert (s.sim.tag_coupling, s.sim.tag_tilt_phase_rad, s.sim.tag_tilt_spread_rad,
             s.sim.channels_khz) == (0.0, 0.0, 0.0, ())
+
+
+def test_rough_is_realistic_in_a_harsher_room():
+    rough, realistic = load_settings("rough"), load_settings("realistic")
+    assert rough.sar == realistic.sar and rough.convergence == realistic.convergence
+    assert (rough.sim.floor_reflection, rough.sim.tag_coupling, rough.sim.tag_tilt_phase_rad) == (
+        0.6, 0.4, -2.0)

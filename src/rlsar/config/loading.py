@@ -16,7 +16,7 @@ from rlsar.config.sections import Settings, SimConfig
 from rlsar.errors import ConfigError, shown
 from rlsar.limits import MAX_SETTING
 
-PACKAGED_CONFIGS = ("calibrated", "realistic")  # data/NAME.toml, given by name instead of a path
+PACKAGED_CONFIGS = ("calibrated", "realistic", "rough")  # data/NAME.toml, given by name instead of a path
 
 
 DEFAULT_CONFIG = "calibrated"  # what a command uses without --config, and what a file builds on

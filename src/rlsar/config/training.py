@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from rlsar.errors import ConfigError
 
 Span = tuple[float, float]
-NAMED_WORLDS = ("thesis", "calibrated", "realistic")
+NAMED_WORLDS = ("thesis", "calibrated", "realistic", "rough")
 REWARDS = ("thesis", "per_tag", "shaped")
 DEFAULT_SCENE_POOL = 256  # drawn scenes kept per training worker (rlsar train --scene-pool)
 
