@@ -186,7 +186,8 @@ class SimScanner:
         kept = rng.random(n) < readability(rssi)  # t_r, eq. 4.1
         tag, r, k, freq = tag[kept], r[kept], k[kept], freq[kept]
         phase = 2.0 * k * r + self._tag_offset[tag] + rng.normal(0.0, sim.phase_noise_rad, r.size)
-        phase += self._tilt[tag] * (1.0 - (diff[:, 2] / r_true)[kept])  # β (1 − cos θ)
+        if sim.tag_tilt_phase_rad or sim.tag_tilt_spread_rad:
+            phase += self._tilt[tag] * (1.0 - (diff[:, 2] / r_true)[kept])  # β (1 − cos θ)
         if self._hopping:
             phase += channel_offset[kept]
         if channel is not None:
