@@ -24,6 +24,7 @@ from rlsar.config import SimConfig
 RSSI_ALWAYS_READ_DBM = -48.0  # [dBm] above this every read succeeds (thesis eq. 4.1)
 RSSI_NEVER_READ_DBM = -80.0  # [dBm] below this none does (thesis eq. 4.1)
 FCC_CHANNELS_HZ = 902.75e6 + 0.5e6 * np.arange(50)  # [Hz] FCC part 15.247 hop set
+COUPLING_BLOCK = 65_536  # reads whose neighbours' paths are summed at once (a few MB each)
 
 
 def readability(rssi_dbm: np.ndarray) -> np.ndarray:
@@ -131,15 +132,18 @@ class RadioModel:
         Σ_n Γ_c (λ/4d)(r_0/(r_an + d)) e^{-jk(r_an + d − r_0)}.
         """
         gamma = self.sim.tag_coupling
+        out = np.zeros(r0.shape[0], dtype=np.complex128)
         if not gamma or neighbours.shape[1] == 0:
-            return np.zeros(r0.shape[0], dtype=np.complex128)
-        to_antenna = np.linalg.norm(antenna[:, None, :] - neighbours, axis=2)
-        to_tag = np.linalg.norm(tag[:, None, :] - neighbours, axis=2)
-        quarter = (0.5 * math.pi / wavenumber)[:, None]
-        extra = to_antenna + to_tag - r0[:, None]
-        term = (gamma * quarter / to_tag * (r0[:, None] / (to_antenna + to_tag))
-                * np.exp(-1j * wavenumber[:, None] * extra))
-        return np.nansum(term, axis=1)
+            return out
+        for a in range(0, r0.shape[0], COUPLING_BLOCK):  # reads × neighbours at a time, bounded
+            b = slice(a, a + COUPLING_BLOCK)
+            to_antenna = np.linalg.norm(antenna[b, None, :] - neighbours[b], axis=2)
+            to_tag = np.linalg.norm(tag[b, None, :] - neighbours[b], axis=2)
+            k, r = wavenumber[b, None], r0[b, None]
+            term = (gamma * (0.5 * math.pi / k) / to_tag * (r / (to_antenna + to_tag))
+                    * np.exp(-1j * k * (to_antenna + to_tag - r)))
+            out[b] = np.nansum(term, axis=1)
+        return out
 
     def _amplitude(self, dz: np.ndarray, r: np.ndarray) -> np.ndarray:
         return 10.0 ** (self.pattern_db(dz / r) / 20.0)
