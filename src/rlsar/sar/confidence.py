@@ -133,8 +133,8 @@ def on_a_line(positions: np.ndarray, width_m: float) -> bool:
     On a line aperture (a rail along an aisle, one pass) the hologram's second
     lobes can win over the tag's own, in depth and along the line; leaving
     blocks of the aperture out does not show it, as every block hears the same
-    room. Real reads (AdaRF, docs/benchmarks.md) put the truth in such a lobe for
-    a tenth to a third of the tags. A track's second axis suppresses them.
+    room. On real reads (AdaRF, docs/benchmarks.md) such lobes held most of the
+    23–41 % of tags the region missed. A track's second axis suppresses them.
     """
     if positions.shape[0] < 2:
         return True
