@@ -106,12 +106,12 @@ def rival_lobes(hologram: np.ndarray, grid: VoxelGrid, ratio: float, estimate: n
     if maxima.size == 0:
         return np.zeros((0, 3)), np.zeros(0)
     height = flat[maxima] / flat[maxima].max()
-    rivals = maxima[height >= ratio]
-    ix, iy, iz = np.unravel_index(rivals, grid.shape)
+    high = height >= ratio
+    ix, iy, iz = np.unravel_index(maxima[high], grid.shape)
     centres = np.column_stack([grid.xs[ix], grid.ys[iy], grid.zs[iz]])
     step = np.array([_step(grid.xs), _step(grid.ys), _step(grid.zs)])
     away = np.any(np.abs(centres - estimate) > step + 1e-9, axis=1)
-    return centres[away], height[height >= ratio][away]
+    return centres[away], height[high][away]
 
 
 def lobe_centroid(peak: np.ndarray, rivals: np.ndarray, heights: np.ndarray,
@@ -212,17 +212,9 @@ def jackknife_half(spread: Box, sar: SarConfig) -> Box:
     t at each axis' share level^(1/3) of ``region_level``, K − 1 degrees of
     freedom for ``region_jackknife_blocks`` = K; zeros when the jackknife is off.
     """
-    t = jackknife_t(sar)
-    return (t * spread[0], t * spread[1], t * spread[2])
-
-
-def jackknife_t(sar: SarConfig) -> float:
-    """Student's t at each axis' share level^(1/3) of ``region_level``, K − 1 degrees of freedom.
-
-    K is ``region_jackknife_blocks``; 0 when the jackknife is off.
-    """
     blocks = sar.region_jackknife_blocks
-    return t_quantile(sar.region_level ** (1.0 / 3.0), blocks - 1) if blocks >= 2 else 0.0
+    t = t_quantile(sar.region_level ** (1.0 / 3.0), blocks - 1) if blocks >= 2 else 0.0
+    return (t * spread[0], t * spread[1], t * spread[2])
 
 
 def dilution_of_precision(antenna_xyz: np.ndarray, estimate: np.ndarray) -> float:
