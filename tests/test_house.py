@@ -164,6 +164,27 @@ def test_the_command_line_core_loads_no_heavy_library():
     assert out.stdout.strip() == "[]", out.stdout
 
 
+def test_localize_without_the_inventory_loads_only_what_it_needs(tmp_path):
+    """``rlsar localize --no-db`` on CSV files opens no database and loads no Arrow compute."""
+    import sys
+
+    from rlsar.records import write_feedback, write_reads
+    from tests.synthetic import path_log
+
+    log = path_log({"E1": (1.0, 1.0, 0.5)})
+    write_reads(log.reads, tmp_path / "m.csv")
+    write_feedback(log.feedback, tmp_path / "f.csv")
+    unneeded = ("rlsar.inventory.store", "rlsar.inventory.engines", "sqlite3", "psycopg",
+                "pyarrow.compute", "pyarrow.parquet", "rlsar.planning", "matplotlib", "torch")
+    code = ("import sys; from rlsar.cli import main; "
+            f"main(['localize', '-m', {str(tmp_path / 'm.csv')!r}, '-f', {str(tmp_path / 'f.csv')!r}, "
+            f"'--no-db', '--json', {str(tmp_path / 'out.json')!r}]); "
+            f"print(sorted(m for m in {unneeded!r} if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout
+    assert (tmp_path / "out.json").is_file()
+
+
 def test_every_extra_library_names_an_extra_that_pyproject_declares():
     import tomllib
 

@@ -201,6 +201,26 @@ def test_json_written_to_a_pipe_goes_through_it_and_the_pipe_stays_a_pipe(tmp_pa
     assert [p.name for p in tmp_path.iterdir()] == ["pipe"]  # no temporary file left beside it
 
 
+def test_epcs_are_trimmed_and_a_bad_one_named_by_its_row_past_the_first_block(tmp_path):
+    """A CSV file of several parse blocks: EPCs come back trimmed, and a bad one's row is exact."""
+    rows = [f"{i},{' E2 ' if i % 3 else 'A1'},-50,1.0,915e6" for i in range(120_000)]  # ~3 MB
+    path = tmp_path / "m.csv"
+    path.write_text(HEADER + "\n".join(rows) + "\n")
+    reads = read_reads(path)
+    assert reads.epc.tolist()[:4] == ["A1", "E2", "E2", "A1"] and len(reads) == 120_000
+    assert sorted(set(reads.epc.tolist())) == ["A1", "E2"]
+    np.testing.assert_array_equal(reads.t, np.arange(120_000.0))
+    rows[100_000] = "100000,  ,-50,1.0,915e6"
+    path.write_text(HEADER + "\n".join(rows) + "\n")
+    with pytest.raises(InputDataError, match=r"row 100001 \(line 100002\): epc is empty"):
+        read_reads(path)
+    rows[100_000] = "100000,E2,-50,1.0,915e6"
+    rows[90_000] = "90000,E2,-50,1.0,"
+    path.write_text(HEADER + "\n".join(rows) + "\n")
+    with pytest.raises(InputDataError, match=r"row 90001 \(line 90002\): frequency_hz is not a number"):
+        read_reads(path)
+
+
 def test_a_frequency_in_mhz_is_refused_naming_the_row_and_the_unit(tmp_path):
     path = tmp_path / "measurements.csv"
     path.write_text("t,epc,rssi_dbm,phase_rad,frequency_hz\n0.0,A1,-50,1.0,915000000\n"

@@ -113,13 +113,13 @@ class SessionOutputs:
         ``[site] reference_tags``, says how the reference tags fared (:attr:`reference`).
         """
         from rlsar.experiments.reference import reference_lines, reference_report
-        from rlsar.inventory.recorder import FLUSH_WAIT_S
 
         self.reference = reference_report(estimates, self.reference_truth)
         for line in reference_lines(self.reference, self.reference_min_coverage):
             click.echo(line, err=True)
         moved: list[str] = []
         if self.inventory is not None:
+            from rlsar.inventory.recorder import FLUSH_WAIT_S
             waiting = len(self.recorder.pending)
             error = None if self.recorder.flush(FLUSH_WAIT_S if waiting else 0.0) else \
                 f"{self.recorder.error} ({len(self.recorder.pending)} of the run's scans not written)"

@@ -4,7 +4,8 @@ Tables are numpy columns, one array per column: :class:`Reads` is the
 measurement list Λ of thesis eq. 3.3, :class:`Feedback` the position list Ω of
 eq. 3.2, and a :class:`ScanLog` holds both for one scan. One module a concern:
 
-- :mod:`~rlsar.records.tables`: the two tables and their CSV/Parquet files;
+- :mod:`~rlsar.records.tables`: the two tables;
+- :mod:`~rlsar.records.table_files`: their CSV and Parquet files;
 - :mod:`~rlsar.records.files`: atomic writes, JSON files, value checks;
 - :mod:`~rlsar.records.trajectory`: basic movements (eq. 3.1) and ``trajectory.json``;
 - :mod:`~rlsar.records.scene`: tags, bounds and furniture of ``scene.json``;
@@ -30,17 +31,8 @@ from rlsar.records.scene import (
     scene_to_dict,
     write_scene,
 )
-from rlsar.records.tables import (
-    FEEDBACK_COLUMNS,
-    READ_COLUMNS,
-    Feedback,
-    Reads,
-    ScanLog,
-    read_feedback,
-    read_reads,
-    write_feedback,
-    write_reads,
-)
+from rlsar.records.table_files import read_feedback, read_reads, write_feedback, write_reads
+from rlsar.records.tables import FEEDBACK_COLUMNS, READ_COLUMNS, Feedback, Reads, ScanLog
 from rlsar.records.trajectory import (
     Move,
     Trajectory,

@@ -11,16 +11,8 @@ from rlsar.config.loading import settings_to_toml
 from rlsar.errors import InputDataError
 from rlsar.records.files import atomic_path
 from rlsar.records.scene import Scene, write_scene
-from rlsar.records.tables import (
-    FEEDBACK_COLUMNS,
-    READ_COLUMNS,
-    Reads,
-    ScanLog,
-    read_feedback,
-    read_reads,
-    write_feedback,
-    write_reads,
-)
+from rlsar.records.table_files import read_feedback, read_reads, write_feedback, write_reads
+from rlsar.records.tables import FEEDBACK_COLUMNS, READ_COLUMNS, Reads, ScanLog
 from rlsar.records.trajectory import Move, write_trajectory
 
 
