@@ -153,16 +153,20 @@ def peak_spread(axes: Sequence[np.ndarray], parts: Sequence[Sequence[RowRange]],
                            groups.wavenumber[order], offsets, amplitude=amplitude)
     sums = np.asarray(kernel(points, bin_reads(split, bin_m)), dtype=np.complex64)  # as the kernel sums
     n_clusters = groups.n_groups
-    s = np.zeros((n_clusters, blocks, points.shape[0]), dtype=np.complex64)  # channels × K × points × 8 B
-    n = np.zeros((n_clusters, blocks))
     owner = cell[starts]
-    s[owner // blocks, owner % blocks] = sums
-    n[owner // blocks, owner % blocks] = np.diff(offsets)  # reads, as a cluster's n counts them
-    whole, reads = s.sum(axis=1), n.sum(axis=1)
+    of_cluster, of_block = owner // blocks, owner % blocks  # each row of sums: one (cluster, block)
+    size = np.diff(offsets).astype(np.float64)  # reads, as a cluster's n counts them
+    in_block = [np.flatnonzero(of_block == b) for b in range(blocks)]  # at most one row per cluster
+    whole = np.zeros((n_clusters, points.shape[0]), dtype=np.complex64)
+    for mine in in_block:  # the sum over K, block by block
+        whole[of_cluster[mine]] += sums[mine]
+    reads = np.bincount(of_cluster, weights=size, minlength=n_clusters)
     turn = None if rotation is None else np.array([rotation[k[1:]] for k in keys])
     peaks = np.zeros((blocks, 3))
-    for b in range(blocks):
-        left, count = whole - s[:, b], reads - n[:, b]
+    for b, mine in enumerate(in_block):
+        left, count = whole.copy(), reads.copy()
+        left[of_cluster[mine]] -= sums[mine]
+        count[of_cluster[mine]] -= size[mine]
         if turn is None:  # eq. 3.9: each cluster at its own weight
             scale = np.where(count > 0, np.asarray(weights) / np.maximum(count, 1e-12), 0.0)
             hologram = scale @ np.abs(left)
