@@ -1,7 +1,8 @@
 """Wall time of `rlsar localize` on a 15-tag log of about 150,000 reads, and how cost grows.
 
-    python benchmarks/bench_localize.py
+    python benchmarks/bench_localize.py [side]
 
+(``side``: only the whole command against numpy on two 5-tag logs, :func:`side_by_side`.)
 The log is simulated (thesis store, tau_init then a serpentine), written to a
 temporary folder and localized by the installed command, as a user would run
 it. Then the localizer alone is timed for 15, 100 and 1,000 tags (1,000
@@ -11,6 +12,8 @@ memory its per-tag state holds.
 
 from __future__ import annotations
 
+import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -20,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from rlsar.config import Settings
+from rlsar.config.loading import load_settings
 from rlsar.paths import tau_init
 from rlsar.records import Move, ScanLog, write_feedback, write_reads
 from rlsar.sar.localizer import Localizer
@@ -48,34 +52,69 @@ def scaling(n_tags: int, reads_per_tag: int, settings: Settings) -> tuple[float,
     return dt, len(log.reads), loc.nbytes() / n_tags
 
 
+def _timed(cmd: list[str]) -> float:
+    """Wall time of one whole command [s]; bytecode is written, as an installed package has it."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    t = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True, env=env)
+    return time.perf_counter() - t
+
+
+def _positions(path: Path) -> np.ndarray:
+    return np.array([(t["x"], t["y"], t["z"]) for t in json.loads(path.read_text())["tags"]])
+
+
 def side_by_side(runs: int = 5) -> None:
-    """The whole command on a 5-tag log: the fast kernel and the numpy reference, alternated."""
-    s = Settings()
+    """The whole command on two 5-tag logs, fast against numpy, alternated (medians of ``runs``).
+
+    "numpy kernel" swaps only eq. 3.8's kernel (``[sar] kernel = "reference"``), so reads
+    are binned as the fast path bins them; "plain numpy" also sums every read
+    (``bin_wavelengths = 0``), eq. 3.8 as written, and runs once (a minute each).
+    """
     scene = random_scene(5, rng=np.random.default_rng(3))
-    sim = SimScanner(scene, s, rng=np.random.default_rng(0))
-    log = ScanLog.concat([sim.scan(tau_init(s.track)), sim.scan(SERPENTINE)])
-    with tempfile.TemporaryDirectory() as d:
-        m, f, ref = Path(d) / "measurements.csv", Path(d) / "feedback.csv", Path(d) / "ref.toml"
-        write_reads(log.reads, m)
-        write_feedback(log.feedback, f)
-        ref.write_text('extends = "thesis"\n[sar]\nkernel = "reference"\n')
-        base = [sys.executable, "-m", "rlsar.cli", "localize", "-m", str(m), "-f", str(f), "--no-db",
-                "--json", str(Path(d) / "out.json")]
-        commands = {"fast": base, "reference": [*base, "--config", str(ref)]}
-        times: dict[str, list[float]] = {k: [] for k in commands}
-        for cmd in commands.values():
-            subprocess.run(cmd, check=True, capture_output=True)  # warm the numba cache
-        for _ in range(runs):
-            for name, cmd in commands.items():
-                t = time.perf_counter()
-                subprocess.run(cmd, check=True, capture_output=True)
-                times[name].append(time.perf_counter() - t)
-    fast, ref_s = (sorted(times[k])[runs // 2] for k in ("fast", "reference"))
-    print(f"rlsar localize, 5 tags, {len(log.reads)} reads, whole command, median of {runs} "
-          f"alternated: fast kernel {fast:.2f} s, numpy reference {ref_s:.2f} s: {ref_s / fast:.1f}x")
+    thesis = Settings()
+    sim = SimScanner(scene, thesis, rng=np.random.default_rng(0))
+    realistic = load_settings("realistic")
+    logs = {
+        "thesis reader, tau_init + serpentine": ("thesis", ScanLog.concat(
+            [sim.scan(tau_init(thesis.track)), sim.scan(SERPENTINE)])),
+        "realistic (hopping) reader, tau_init": ("realistic", SimScanner(
+            scene, realistic, rng=np.random.default_rng(0)).scan(tau_init(realistic.track))),
+    }
+    print("| log | reads | fast [s] | numpy kernel [s] | ratio | plain numpy [s] | ratio "
+          "| fast vs plain: largest estimate change [m] |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, (config, log) in logs.items():
+        with tempfile.TemporaryDirectory() as d:
+            m, f = Path(d) / "measurements.csv", Path(d) / "feedback.csv"
+            write_reads(log.reads, m)
+            write_feedback(log.feedback, f)
+            layers = {"fast": "", "kernel": 'kernel = "reference"\n',
+                      "plain": 'kernel = "reference"\nbin_wavelengths = 0\n'}
+            commands = {}
+            for key, body in layers.items():
+                toml = Path(d) / f"{key}.toml"
+                toml.write_text(f'extends = "{config}"\n[sar]\n{body}')
+                commands[key] = [sys.executable, "-m", "rlsar.cli", "localize", "-m", str(m), "-f",
+                                 str(f), "--no-db", "--config", str(toml), "--json",
+                                 str(Path(d) / f"{key}.json")]
+            for key in ("fast", "kernel"):
+                _timed(commands[key])  # warm the numba cache and the bytecode
+            times: dict[str, list[float]] = {"fast": [], "kernel": []}
+            for _ in range(runs):
+                for key in times:
+                    times[key].append(_timed(commands[key]))
+            plain = _timed(commands["plain"])
+            moved = np.abs(_positions(Path(d) / "fast.json") - _positions(Path(d) / "plain.json")).max()
+        fast, kernel = (sorted(times[k])[runs // 2] for k in ("fast", "kernel"))
+        print(f"| {name} | {len(log.reads):,} | {fast:.2f} | {kernel:.2f} | {kernel / fast:.1f}x "
+              f"| {plain:.1f} | {plain / fast:.0f}x | {moved:.4f} |")
 
 
 def main() -> None:
+    if sys.argv[1:] == ["side"]:
+        side_by_side()
+        return
     log = store_log()
     with tempfile.TemporaryDirectory() as d:
         m, f = Path(d) / "measurements.csv", Path(d) / "feedback.csv"

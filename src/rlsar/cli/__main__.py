@@ -1,7 +1,5 @@
 """``python -m rlsar.cli``."""
 
-import sys
+from rlsar.cli import run
 
-from rlsar.cli import main
-
-sys.exit(main())
+run()
