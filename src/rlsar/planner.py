@@ -17,10 +17,11 @@ from rlsar.sar.estimate import TagEstimate
 
 MIN_SCAN_M = 0.5  # [m] scans shorter than this are penalised (thesis eq. 3.16)
 PLANNER_NAMES = ("ppo", "greedy", "info", "lookahead", "random", "spiral", "hindsight",
-                 "hindsight-distance")  # the registry's
+                 "hindsight-distance", "oracle")  # the registry's
 PLANNER_HELP = ("ppo (the shipped policy; ppo:POLICY.zip for another), greedy (or info), lookahead, "
                 "random, spiral, hindsight (the bound on tags; simulation only), hindsight-distance "
-                "(the shortest flight to the bound's tag count; simulation only)")
+                "(the shortest flight to the bound's tag count; simulation only), oracle (greedy on the "
+                "true tag positions, an expert to imitate; simulation only)")
 
 
 @dataclass(frozen=True)

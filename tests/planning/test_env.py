@@ -231,3 +231,17 @@ def test_a_mirrored_state_gives_the_mirrored_observation(flip_x, flip_y):
     obs, act = mirrored(build_observation(state)[None], action[None], flip_x=flip_x, flip_y=flip_y)
     np.testing.assert_allclose(obs[0], build_observation(twin), atol=1e-5)
     np.testing.assert_allclose(act[0], setpoint_to_action(mirror((2.4, 0.3)), s), atol=1e-6)
+
+
+def test_random_training_scenes_fill_the_configured_track():
+    """A 6 x 2 m track's episodes draw 6 x 2 m stores (the tracks stores have), not the thesis'."""
+    base = load_settings("calibrated")
+    wide = dataclasses.replace(base, track=dataclasses.replace(base.track, x=(0.0, 6.0)),
+                               region=dataclasses.replace(base.region, x=(0.0, 6.0)))
+    env = ScanEnv(n_tags=30, max_steps=1, settings=wide)
+    env.reset(seed=4)
+    xs = [t.x for t in env.session.scanner.scene.tags]
+    assert env.session.settings.track.x == (0.0, 6.0) and max(xs) > 3.0 and max(xs) <= 6.0
+    thesis = ScanEnv(n_tags=30, max_steps=1, settings=base)
+    thesis.reset(seed=4)
+    assert max(t.x for t in thesis.session.scanner.scene.tags) <= 3.0

@@ -84,14 +84,15 @@ def test_imitation_makes_a_policy_that_acts_as_the_expert_on_the_states_it_saw(t
     assert session.steps >= 1  # an ordinary policy.zip: the planner flies it
 
 
-def test_train_refuses_zero_interactions_without_an_expert_and_two_starting_points(tmp_path, capsys):
+def test_train_refuses_zero_interactions_without_an_expert_and_a_plan_over_several_rounds(
+        tmp_path, capsys):
     from rlsar.cli import main
 
     assert main(["train", "--out", str(tmp_path), "--timesteps", "0"]) == 2
     assert "0 interactions train nothing" in capsys.readouterr().err
-    (tmp_path / "p.zip").write_bytes(b"x")
-    assert main(["train", "--out", str(tmp_path), "--imitate", "greedy",
-                 "--init-from", str(tmp_path / "p.zip")]) == 2
-    assert "give --imitate or --init-from, not both" in capsys.readouterr().err
+    assert main(["train", "--out", str(tmp_path), "--imitate", "hindsight",
+                 "--imitation-rounds", "2"]) == 2
+    assert "takes --imitation-rounds 1 (behaviour cloning), got 2" in capsys.readouterr().err
     assert main(["train", "--out", str(tmp_path), "--imitate", "spiral"]) == 2
-    assert "'spiral' is not one of 'greedy', 'lookahead'" in capsys.readouterr().err
+    assert "'spiral' is not one of 'greedy', 'lookahead', 'oracle', 'hindsight'" in \
+        capsys.readouterr().err

@@ -275,9 +275,12 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
               help="start from this policy.zip's weights (an older observation layout is padded)")
 @click.option("--critic-warmup", default=0, show_default=True, type=click.IntRange(min=0),
               help="first interactions in which only the value function learns (for --init-from)")
-@click.option("--imitate", "expert", type=click.Choice(["greedy", "lookahead"]),
+@click.option("--imitate", "expert",
+              type=click.Choice(["greedy", "lookahead", "oracle", "hindsight"]),
               help="first teach the policy this planner's choices (behaviour cloning, then DAgger "
-                   "rounds), then fine-tune it with PPO for --timesteps")
+                   "rounds; oracle and hindsight see the truth, hindsight takes one round), then "
+                   "fine-tune it with PPO for --timesteps; with --init-from the imitation starts "
+                   "from that policy")
 @click.option("--imitation-rounds", default=4, show_default=True, type=click.IntRange(min=1),
               help="imitation rounds: the first flown by the expert, each later one more by the policy")
 @click.option("--imitation-episodes", default=48, show_default=True, type=click.IntRange(min=1),
@@ -299,12 +302,9 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
     settings = load_settings(config_path)
     scene = load_scene(scene_path) if scene_path else None
     if expert is not None:
-        if init_from is not None:
-            raise click.BadParameter("give --imitate or --init-from, not both (imitation makes the "
-                                     "policy the fine-tune starts from)", param_hint="--imitate")
         init_from = _imitate(out, expert, settings, scene, imitation_rounds, imitation_episodes,
                              seed=seed, max_steps=max_steps, workers=envs, ray_address=ray_address,
-                             action=action)
+                             action=action, init_from=init_from)
         if timesteps == 0:
             for name in ("policy.zip", "policy.json"):
                 (out / name).write_bytes(init_from.with_name(name).read_bytes())

@@ -249,7 +249,9 @@ class ScanEnv(gym.Env):
         if self.worlds is not None:
             world = self.worlds.draw(rng)
             base, n_tags, hidden = world.settings, world.n_tags, world.hidden_share
-        scene = self.fixed_scene or random_scene(n_tags, rng=rng, hidden_share=hidden)
+        (x0, x1), (y0, y1) = base.track.x, base.track.y  # the configured track's size
+        scene = self.fixed_scene or random_scene(n_tags, rng=rng, hidden_share=hidden,
+                                                 track_x=x1 - x0, track_y=y1 - y0)
         settings = settings_for_scene(base, scene)
         scanner = SimScanner(scene, settings, rng=rng)
         session = Session(scanner, settings, targets=scene.epcs, max_steps=self.max_steps,

@@ -42,7 +42,8 @@ from rlsar.planning.ppo import policy_meta
 from rlsar.records import Scene
 from rlsar.workers import parallel_map
 
-EXPERTS = ("greedy", "lookahead")  # planners that can label any state a policy leads to
+EXPERTS = ("greedy", "lookahead", "oracle", "hindsight")  # planners an imitation can learn from
+PLAN_EXPERTS = ("hindsight",)  # a plan searched once from τ_init: it labels only its own flight
 GAMMA = 0.99  # discount of the critic's returns (stable-baselines3's PPO default)
 EPOCHS = 40  # passes over the aggregated data after each round ...
 MIN_UPDATES = 2000  # ... and at least this many minibatch updates, however little data there is
@@ -180,6 +181,7 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
             episodes: int = 48, seed: int = 0, scene: Scene | None = None,
             max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
             ray_address: str | None = None, action: str = "setpoint",
+            init_from: str | Path | None = None,
             progress: Callable[[int, int], None] | None = None) -> Path:
     """Behaviour cloning, then ``rounds − 1`` DAgger rounds; writes ``policy.zip``, ``policy.json``.
 
@@ -188,11 +190,18 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
     refits the policy on all of it. ``action``: a setpoint policy learns the
     expert's setpoint (with the mirror images); a candidate policy learns which
     candidate row is nearest the expert's setpoint (its rows name no position,
-    so a mirror image is the same data).
+    so a mirror image is the same data). ``oracle`` and ``hindsight`` see the
+    truth, the policy only the session's belief (asymmetric imitation);
+    ``hindsight`` plans once from τ_init, so it labels only states of its own
+    flight: behaviour cloning, one round. ``init_from``: start from this
+    policy's weights (:func:`~rlsar.planning.ppo.warm_start`).
     """
     if expert not in EXPERTS:
-        raise ConfigError(f"--imitate {expert!r}: the expert must be one of {', '.join(EXPERTS)} "
-                          f"(planners that can label any state a policy leads to)")
+        raise ConfigError(f"--imitate {expert!r}: the expert must be one of {', '.join(EXPERTS)}")
+    if expert in PLAN_EXPERTS and rounds != 1:
+        raise ConfigError(f"--imitate {expert}: its plan is searched once from τ_init and labels "
+                          f"only its own flight, so it takes --imitation-rounds 1 (behaviour "
+                          f"cloning), got {rounds}")
     import torch
 
     torch.set_num_threads(1)
@@ -200,6 +209,10 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
     out.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(seed)
     model = _new_model(settings, scene, max_steps, seed, action)
+    if init_from is not None:
+        from rlsar.planning.ppo import warm_start
+
+        warm_start(model, init_from)
     data: dict[str, list[np.ndarray]] = {"obs": [], "actions": [], "returns": []}
     history: list[ImitationRound] = []
     learner: dict[str, bytes] | None = None
@@ -233,6 +246,7 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
         meta = {**policy_meta(action),
                 "imitation": {"expert": expert, "rounds": rounds, "episodes": episodes,
                               "seed": seed, "loss": loss,
+                              "init_from": None if init_from is None else Path(init_from).name,
                               "history": [r.__dict__ for r in history]},
                 "max_steps": max_steps,
                 "scene": None if scene is None else scene.extra.get("name", "fixed"),

@@ -35,6 +35,12 @@ def _distance_bound() -> Planner:
     return HindsightPlanner(make_planner, objective="distance")
 
 
+def _oracle() -> Planner:
+    from rlsar.planning.oracle import OraclePlanner
+
+    return OraclePlanner()
+
+
 def _lookahead() -> Planner:
     from rlsar.planning.lookahead import LookaheadPlanner
 
@@ -45,6 +51,7 @@ _FACTORIES["ppo"] = _ppo
 _FACTORIES["hindsight"] = _hindsight
 _FACTORIES["hindsight-distance"] = _distance_bound
 _FACTORIES["lookahead"] = _lookahead
+_FACTORIES["oracle"] = _oracle
 
 
 def planner_names() -> list[str]:
