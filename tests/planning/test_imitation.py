@@ -96,3 +96,24 @@ def test_train_refuses_zero_interactions_without_an_expert_and_a_plan_over_sever
     assert main(["train", "--out", str(tmp_path), "--imitate", "spiral"]) == 2
     assert "'spiral' is not one of 'greedy', 'lookahead', 'oracle', 'hindsight'" in \
         capsys.readouterr().err
+
+
+def test_an_imitation_fits_an_earlier_one_s_states_with_its_own_and_refuses_another_shape(tmp_path):
+    from rlsar.errors import ConfigError
+    from rlsar.planning.imitation import imitate
+
+    first, second = tmp_path / "first", tmp_path / "second"
+    imitate(first, expert="greedy", settings=FAST, scene=FIVE, rounds=1, episodes=1, max_steps=2,
+            workers=1, action="candidate")
+    imitate(second, expert="greedy", settings=FAST, scene=FIVE, rounds=1, episodes=1, max_steps=2,
+            workers=1, seed=1, action="candidate", init_from=first / "policy.zip",
+            data_from=first / "imitation.npz")
+    old, both = np.load(first / "imitation.npz"), np.load(second / "imitation.npz")
+    meta = json.loads((second / "policy.json").read_text())["imitation"]
+    assert len(both["obs"]) == len(old["obs"]) + meta["history"][0]["samples"]
+    np.testing.assert_array_equal(both["obs"][:len(old["obs"])], old["obs"])
+    assert meta["init_from"] == "policy.zip"
+    with pytest.raises(ConfigError, match="its states are"):
+        imitate(tmp_path / "third", expert="greedy", settings=FAST, scene=FIVE, rounds=1,
+                episodes=1, max_steps=2, workers=1, action="setpoint",
+                data_from=first / "imitation.npz")

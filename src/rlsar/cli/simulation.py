@@ -285,6 +285,9 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
               help="imitation rounds: the first flown by the expert, each later one more by the policy")
 @click.option("--imitation-episodes", default=48, show_default=True, type=click.IntRange(min=1),
               help="episodes flown in each imitation round")
+@click.option("--imitation-data", "data_from",
+              type=click.Path(path_type=Path, exists=True, dir_okay=False),
+              help="an earlier imitation's labelled states (its imitation.npz), fitted with this one's")
 @click.option("--action", default="candidate", show_default=True,
               type=click.Choice(["candidate", "setpoint"]),
               help="the policy picks one of the candidate scans (scored by one shared network), "
@@ -292,7 +295,8 @@ def demo(out: Path, planner: str, seed: int, config_path: str, db_path: str | No
 def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: str | None,
           max_steps: int, scene_pool: int, config_path: str, seeds: int, held_out_rounds: int,
           ray_address: str | None, init_from: Path | None, critic_warmup: int, expert: str | None,
-          imitation_rounds: int, imitation_episodes: int, action: str) -> None:
+          imitation_rounds: int, imitation_episodes: int, data_from: Path | None,
+          action: str) -> None:
     """Train the PPO trajectory planner in the simulator (thesis §3.3), optionally from an expert."""
     import os
 
@@ -304,7 +308,7 @@ def train(out: Path, timesteps: int, envs: int | None, seed: int, scene_path: st
     if expert is not None:
         init_from = _imitate(out, expert, settings, scene, imitation_rounds, imitation_episodes,
                              seed=seed, max_steps=max_steps, workers=envs, ray_address=ray_address,
-                             action=action, init_from=init_from)
+                             action=action, init_from=init_from, data_from=data_from)
         if timesteps == 0:
             for name in ("policy.zip", "policy.json"):
                 (out / name).write_bytes(init_from.with_name(name).read_bytes())

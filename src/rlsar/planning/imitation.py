@@ -127,6 +127,23 @@ def _episode(job: tuple[Any, ...]) -> dict[str, Any]:
             "distance_m": session.distance_m}
 
 
+def _add_earlier(data: dict[str, list[np.ndarray]], path: Path, model: Any) -> None:
+    """An earlier run's labelled states, checked against the policy's shapes, into ``data``."""
+    try:
+        with np.load(path) as kept:
+            earlier = {key: kept[key] for key in data}
+    except (OSError, KeyError, ValueError) as exc:
+        raise ConfigError(f"{path}: not an imitation's labelled states ({exc})") from None
+    obs_size = model.observation_space.shape[0]
+    act_size = model.action_space.shape[0] if model.action_space.shape else 1
+    if earlier["obs"].ndim != 2 or earlier["obs"].shape[1] != obs_size or \
+            earlier["actions"].reshape(len(earlier["actions"]), -1).shape[1] != act_size:
+        raise ConfigError(f"{path}: its states are {earlier['obs'].shape[1:]} and actions "
+                          f"{earlier['actions'].shape[1:]}, this policy's {obs_size} and {act_size}")
+    for key in data:
+        data[key].append(earlier[key])
+
+
 def _new_model(settings: Settings, scene: Scene | None, max_steps: int, seed: int,
                action: str = "setpoint") -> Any:
     """A fresh PPO actor-critic of the shape ``rlsar train`` makes (minibatch of thesis §4.2)."""
@@ -181,7 +198,7 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
             episodes: int = 48, seed: int = 0, scene: Scene | None = None,
             max_steps: int = DEFAULT_MAX_STEPS, workers: int | None = None,
             ray_address: str | None = None, action: str = "setpoint",
-            init_from: str | Path | None = None,
+            init_from: str | Path | None = None, data_from: str | Path | None = None,
             progress: Callable[[int, int], None] | None = None) -> Path:
     """Behaviour cloning, then ``rounds − 1`` DAgger rounds; writes ``policy.zip``, ``policy.json``.
 
@@ -194,7 +211,8 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
     truth, the policy only the session's belief (asymmetric imitation);
     ``hindsight`` plans once from τ_init, so it labels only states of its own
     flight: behaviour cloning, one round. ``init_from``: start from this
-    policy's weights (:func:`~rlsar.planning.ppo.warm_start`).
+    policy's weights (:func:`~rlsar.planning.ppo.warm_start`); ``data_from``: an earlier
+    run's labelled states (its ``imitation.npz``, of the same action), fitted with this run's.
     """
     if expert not in EXPERTS:
         raise ConfigError(f"--imitate {expert!r}: the expert must be one of {', '.join(EXPERTS)}")
@@ -214,6 +232,8 @@ def imitate(out: str | Path, *, expert: str = "greedy", settings: Settings, roun
 
         warm_start(model, init_from)
     data: dict[str, list[np.ndarray]] = {"obs": [], "actions": [], "returns": []}
+    if data_from is not None:
+        _add_earlier(data, Path(data_from), model)
     history: list[ImitationRound] = []
     learner: dict[str, bytes] | None = None
     done, total = 0, rounds * episodes
