@@ -112,7 +112,8 @@ def test_ply_point_cloud_ascii_and_binary(tmp_path):
 
 
 def _software_depth_camera(depth_m):
-    rs = pytest.importorskip("pyrealsense2")
+    rs = pytest.importorskip("pyrealsense2", exc_type=ImportError,  # no libusb: skip, not fail
+                             reason="pyrealsense2 needs Debian's libusb-1.0-0")
     w, h = 64, 48
     device = rs.software_device()
     sensor = device.add_sensor("Depth")
