@@ -36,15 +36,18 @@ RUNS = (  # (title, folder under docs/, the command that made it)
 BOUNDS = (  # (title, the planners' folder, the bound's folder, the bound's command, the planners')
     ("Realistic radio: each planner against the hindsight bound, round by round",
      "results-now/realistic-random", "results-now/realistic-bound",
-     "rlsar evaluate --scene random --config realistic --planners hindsight --rounds 10 --seed 0 "
+     "rlsar evaluate --scene random --config realistic --planners hindsight,hindsight-distance "
+     "--rounds 10 --seed 0 "
      "--out docs/results-now/realistic-bound", None),
     ("The calibrated world: each planner against the hindsight bound",
      "results-now/calibrated-random", "results-now/calibrated-bound",
-     "rlsar evaluate --scene random --config calibrated --planners hindsight --rounds 10 --seed 0 "
+     "rlsar evaluate --scene random --config calibrated --planners hindsight,hindsight-distance "
+     "--rounds 10 --seed 0 "
      "--out docs/results-now/calibrated-bound", None),
     ("Realistic radio: the lookahead planner against the bound, on the same 10 scenes",
      "results-now/realistic-lookahead", "results-now/realistic-bound",
-     "rlsar evaluate --scene random --config realistic --planners hindsight --rounds 10 --seed 0 "
+     "rlsar evaluate --scene random --config realistic --planners hindsight,hindsight-distance "
+     "--rounds 10 --seed 0 "
      "--out docs/results-now/realistic-bound",
      "rlsar evaluate --scene random --config realistic --planners lookahead --rounds 10 --seed 0 "
      "--workers 1 --out docs/results-now/realistic-lookahead"),
@@ -67,12 +70,16 @@ def bound_table(data: Evaluation, bound: Evaluation) -> str:
     """Per planner: its tags as a share of the bound's and its distance in bound distances.
 
     Rounds pair by seed (the same scene and reader draws); shares are of the sums over the
-    rounds both flew, so a round with more tags weighs more.
+    rounds both flew, so a round with more tags weighs more. Where the bound's evaluation
+    also flew the distance bound (``hindsight-distance``: at least the bound's tags in the
+    shortest flight found), its distance and each planner's in its units follow.
     """
     best = {r.seed: r for r in bound.results if r.planner == "hindsight"}
+    shortest = {r.seed: r for r in bound.results if r.planner == "hindsight-distance"}
     lines = ["| planner | rounds | tags converged (mean) | the bound's | share of the bound's tags "
-             "| distance (mean) [m] | the bound's [m] | × the bound's distance |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| distance (mean) [m] | the bound's [m] | × the bound's distance |"
+             + (" the distance bound's [m] | × the distance bound |" if shortest else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|---|" if shortest else "")]
     for planner in data.planners:
         rounds = [r for r in data.results if r.planner == planner and r.seed in best]
         if not rounds:
@@ -82,9 +89,15 @@ def bound_table(data: Evaluation, bound: Evaluation) -> str:
         dist = sum(r.total_distance_m for r in rounds)
         bound_dist = sum(best[r.seed].total_distance_m for r in rounds)
         n = len(rounds)
-        lines.append(f"| {planner} | {n} | {tags / n:.1f} | {bound_tags / n:.1f} | "
-                     f"{100 * tags / max(bound_tags, 1):.0f} % | {dist / n:.2f} | {bound_dist / n:.2f} | "
-                     f"{dist / max(bound_dist, 1e-9):.2f} |")
+        line = (f"| {planner} | {n} | {tags / n:.1f} | {bound_tags / n:.1f} | "
+                f"{100 * tags / max(bound_tags, 1):.0f} % | {dist / n:.2f} | {bound_dist / n:.2f} | "
+                f"{dist / max(bound_dist, 1e-9):.2f} |")
+        if shortest:
+            paired = [r for r in rounds if r.seed in shortest]
+            short = sum(shortest[r.seed].total_distance_m for r in paired)
+            mine = sum(r.total_distance_m for r in paired)
+            line += f" {short / max(len(paired), 1):.2f} | {mine / max(short, 1e-9):.2f} |"
+        lines.append(line)
     return "\n".join(lines)
 
 
