@@ -14,9 +14,10 @@ simulator.
 The *distance bound* (``--planner hindsight-distance``) bounds the other
 way: it takes the tag count K the hindsight bound reached and searches for the
 shortest flight that localizes at least K tags, its candidates the setpoint
-grid and the point above every tag still open (the oracle knows where they
-are), its beam ranked by distance flown plus the open tags still owed at the
-distance per tag of the best plan so far. It starts from the hindsight
+grid and the point above each of the 16 tags still open nearest the antenna
+(the oracle knows where they are; a 15-tag store offers every one), its beam
+ranked by distance flown plus the open tags still owed at the distance per
+tag of the best plan so far. It starts from the hindsight
 bound's own plan, so it never flies further at K tags.
 """
 
@@ -37,6 +38,7 @@ from rlsar.planner import PlannerState
 
 BEAM_WIDTH = 2  # partial sequences kept after each step
 DISTANCE_BEAM_WIDTH = 3  # partial sequences the distance bound keeps after each step
+DISTANCE_TAG_CANDIDATES = 16  # the open tags nearest the antenna whose points it considers
 RIVALS = ("greedy", "spiral", "random", "ppo")  # replayed on the same round, to bound the search
 
 
@@ -161,6 +163,9 @@ class HindsightPlanner:
                 here = session.scanner.position
                 open_tags = [truth[e.epc] for e in session.estimates
                              if not e.converged and e.epc in truth]
+                if len(open_tags) > DISTANCE_TAG_CANDIDATES:  # the nearest, in the tags' order
+                    near = sorted(range(len(open_tags)), key=lambda i: math.dist(here, open_tags[i]))
+                    open_tags = [open_tags[i] for i in sorted(near[:DISTANCE_TAG_CANDIDATES])]
                 above = [(min(max(x, x0), x1), min(max(y, y0), y1)) for x, y in open_tags]
                 for c in grid + above:
                     step = math.dist(here, c)
