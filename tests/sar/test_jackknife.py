@@ -69,7 +69,7 @@ def _hopping_log(truth, ghost_dz=0.0):
 
 
 def _both(log):
-    jack = load_settings("realistic")
+    jack = load_settings("realistic").replace("sar", region_floor_reflection=0.0)  # the jackknife alone
     assert jack.sar.region_jackknife_blocks == 8
     plain = jack.replace("sar", region_jackknife_blocks=0)
     (a,), (b,) = Localizer(jack).update(log), Localizer(plain).update(log)
@@ -112,7 +112,7 @@ def test_in_coherent_mode_only_the_tag_whose_block_disagrees_is_widened():
     block[is_a] = aperture_blocks(at[is_a], 8)
     phase = np.where(block == 7, ghost.reads.phase_rad, reads.phase_rad)
     bent = ScanLog(fb, dataclasses.replace(reads, phase_rad=phase))
-    jack = load_settings("realistic").replace("sar", combine="coherent")
+    jack = load_settings("realistic").replace("sar", combine="coherent", region_floor_reflection=0.0)
     plain = jack.replace("sar", region_jackknife_blocks=0)
     a = {e.epc: e for e in Localizer(jack).update(bent)}
     b = {e.epc: e for e in Localizer(plain).update(bent)}

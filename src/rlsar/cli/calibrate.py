@@ -18,6 +18,21 @@ def _names(text: str) -> tuple[str, ...]:
     return tuple(n.strip() for n in text.split(",") if n.strip())
 
 
+def _rooms(text: str) -> tuple[tuple[float, float], ...]:
+    """``--rooms``: FLOOR:SURFACES pairs, each reflection in [0, 1)."""
+    out = []
+    for item in _names(text):
+        try:
+            floor, surfaces = (float(v) for v in item.split(":"))
+        except ValueError:
+            raise click.BadParameter(f"{item!r}: expected FLOOR:SURFACES such as 0.3:0.2",
+                                     param_hint="--rooms") from None
+        if not (0 <= floor < 1 and 0 <= surfaces < 1):
+            raise click.BadParameter(f"{item!r}: reflections must be in [0, 1)", param_hint="--rooms")
+        out.append((floor, surfaces))
+    return tuple(out)
+
+
 @calibrate.command()
 @click.option("--config", "config_path", default="calibrated", show_default=True,
               help="TOML settings, or a built-in name (calibrated, realistic, thesis)")
@@ -34,8 +49,10 @@ def _names(text: str) -> tuple[str, ...]:
               help="coherence bins, each with its own spread (region_coherence, region_sigmas)")
 @click.option("--workers", default=2, show_default=True, type=click.IntRange(min=1),
               help="processes")
+@click.option("--rooms", default="", help="comma-separated FLOOR:SURFACES reflection pairs; the "
+              "sessions take turns among these simulated rooms (default: the configuration's own)")
 def region(config_path: str, episodes: int, level: float, planners: str, tags: str, bins: int,
-           workers: int) -> None:
+           workers: int, rooms: str) -> None:
     """Fit [sar] region_sigma (or region_coherence and region_sigmas) and print the lines to use."""
     from rlsar.config import load_settings
     from rlsar.experiments.calibration import fit_region
@@ -53,7 +70,7 @@ def region(config_path: str, episodes: int, level: float, planners: str, tags: s
     if not counts or min(counts) < 1:
         raise click.BadParameter(f"{tags!r}: tag counts must be 1 or more", param_hint="--tags")
     fit = fit_region(config_path, episodes=episodes, level=level, planners=names, tags=counts,
-                     bins=bins, workers=workers)
+                     bins=bins, workers=workers, rooms=_rooms(rooms))
     current = list(configured.region_sigmas) or configured.region_sigma
     for line in fit.lines(str(current)):
         click.echo(line)

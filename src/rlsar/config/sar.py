@@ -48,6 +48,10 @@ class SarConfig:
     # on a line aperture, the estimate is the centroid of the peak and those lobes, each weighted
     # by its likelihood over the peak's to this power (docs/pipeline.md, "Region"); 0: the peak
     rival_centroid_power: float = 0.0
+    # Γ of a floor the site may have: where the region is within eq. 3.13's bounds, it reaches the
+    # peak of the hologram summed with that floor's image in the steering phase too, as the
+    # reads cannot tell which floor the room has (docs/pipeline.md, "Region"); 0: off
+    region_floor_reflection: float = 0.0
 
     def check(self) -> None:
         """Raise ConfigError, naming the key, if a value is out of range."""
@@ -119,6 +123,12 @@ class SarConfig:
                               f"{self.read_range_m}")
         if not 0 <= self.floor_reflection <= 0.7:
             raise ConfigError(f"sar.floor_reflection: must be in [0, 0.7], got {self.floor_reflection}")
+        if not 0 <= self.region_floor_reflection <= 0.7:
+            raise ConfigError(f"sar.region_floor_reflection: must be in [0, 0.7], got "
+                              f"{self.region_floor_reflection}")
+        if self.region_floor_reflection and not self.refine:
+            raise ConfigError("sar.region_floor_reflection: needs sar.refine = true (the floor's "
+                              "peak is sought at the refinement's steps)")
 
     @property
     def interval_ratio(self) -> float:

@@ -64,11 +64,16 @@ class RegionFit:
         return out
 
 
-def _episode(args: tuple[str, str, int, int]) -> np.ndarray:
+Room = tuple[float, float]  # the simulator's (floor_reflection, surface_reflection)
+
+
+def _episode(args: tuple[str, str, int, int, Room | None]) -> np.ndarray:
     """(step, score, converged, coherence) of every located tag after every scan of one session."""
-    config, planner, n_tags, index = args
+    config, planner, n_tags, index, room = args
     scene = random_scene(n_tags, rng=np.random.default_rng([CALIBRATION_STREAM, n_tags, index]))
     settings = load_settings(config)
+    if room is not None:
+        settings = settings.replace("sim", floor_reflection=room[0], surface_reflection=room[1])
     truth = {t.epc: np.array([t.x, t.y, t.z]) for t in scene.tags}
     rows: list[tuple[float, float, float, float]] = []
 
@@ -92,9 +97,15 @@ def _z(level: float) -> float:
 def fit_region(config: str, *, episodes: int = 5, level: float = 0.95,
                planners: tuple[str, ...] = ("random", "spiral", "greedy", "ppo"),
                tags: tuple[int, ...] = (5, 15, 30, 50), bins: int = 1,
-               workers: int = 2) -> RegionFit:
-    """Fly ``episodes`` sessions per planner and tag count, and fit σ at ``level``."""
-    jobs = [(config, p, n, i) for p in planners for n in tags for i in range(episodes)]
+               workers: int = 2, rooms: tuple[Room, ...] = ()) -> RegionFit:
+    """Fly ``episodes`` sessions per planner and tag count, and fit σ at ``level``.
+
+    With ``rooms``, session i of each planner and tag count flies in room
+    i mod len(rooms) (the simulator's floor and surface reflections), so the
+    spread holds across rooms and not only in the configuration's own.
+    """
+    jobs = [(config, p, n, i, rooms[i % len(rooms)] if rooms else None)
+            for p in planners for n in tags for i in range(episodes)]
     if workers > 1:
         with single_threaded_children() as context, \
                 ProcessPoolExecutor(workers, mp_context=context) as pool:

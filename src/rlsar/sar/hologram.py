@@ -265,9 +265,9 @@ def _modulus(z):  # pragma: no cover - jitted
 KERNELS = {"reference": holograms_reference, "fast": holograms_fast}
 
 
-def floor_kernel(kernel, settings):
-    """``kernel`` with the floor image of the settings (``[sar] floor_reflection``) bound, if any."""
-    gamma = settings.sar.floor_reflection
+def floor_kernel(kernel, settings, gamma=None):
+    """``kernel`` with a floor image bound, if any: Γ = ``gamma``, else ``[sar] floor_reflection``."""
+    gamma = settings.sar.floor_reflection if gamma is None else gamma
     if gamma <= 0:
         return kernel
     doubled = settings.sar.combine != "clusters" and settings.radio.phase_range == "pi"

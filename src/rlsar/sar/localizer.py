@@ -42,6 +42,7 @@ from rlsar.sar.confidence import (
     voxel_box,
 )
 from rlsar.sar.estimate import TagEstimate
+from rlsar.sar.floor_rival import FloorRival
 from rlsar.sar.groups import ClusterTail, CoherentGroups, GroupKey
 from rlsar.sar.hologram import (
     KERNELS,
@@ -77,6 +78,8 @@ class Localizer:
         self._kernel = floor_kernel(KERNELS[settings.sar.kernel], settings)
         self._bin_m = settings.sar.bin_wavelengths * SPEED_OF_LIGHT / settings.radio.frequency_hz
         self._refiner = Refiner(settings, self._kernel, self._bin_m)
+        rival = settings.sar.region_floor_reflection  # the floor the site may have (floor_rival)
+        self._floor_rival = FloorRival(settings, self._bin_m) if rival else None
         self._line_m = LINE_WAVELENGTHS * SPEED_OF_LIGHT / settings.radio.frequency_hz
         self._fixed_targets = targets is not None
         self._tags: dict[str, TagState] = {}
@@ -325,8 +328,10 @@ class Localizer:
 
         With ``[sar] region_jackknife_blocks``, a region within the size bounds of
         eq. 3.13 is widened where the peak's jackknife spread says more
-        (:mod:`rlsar.sar.jackknife`); a region already past them is left as it
-        is (the tag stays open either way), which spares the jackknife's sums.
+        (:mod:`rlsar.sar.jackknife`), and then to the peak over a reflecting floor
+        (``region_floor_reflection``, :mod:`rlsar.sar.floor_rival`); a region
+        already past them is left as it is (the tag stays open either way), which
+        spares those sums.
         """
         position, lobes = refined.position, refined.lobes
         sar = self.settings.sar
@@ -341,13 +346,18 @@ class Localizer:
         region = region_sizes(half_box, sar, refined.coherence)
         criteria = self.settings.convergence
         spread = (0.0, 0.0, 0.0)
-        if sar.region_jackknife_blocks and lobes is not None and is_converged(region, 0.0, criteria):
+        if (sar.region_jackknife_blocks or self._floor_rival) and lobes is not None \
+                and is_converged(region, 0.0, criteria):
             counted = [c for c in state.refine_clusters if c.counted
                        and (rotation is None or (c.key is not None and c.key[1:] in rotation))]
-            spread = peak_spread(jackknife_axes(self.settings, position), [c.parts for c in counted],
-                                 [c.key for c in counted], [c.weight for c in counted],
-                                 sar.region_jackknife_blocks, self._kernel, self._bin_m, rotation)
-            region = region_sizes(half_box, sar, refined.coherence, spread)
+            parts, keys = [c.parts for c in counted], [c.key for c in counted]
+            weights = [c.weight for c in counted]
+            if sar.region_jackknife_blocks:
+                spread = peak_spread(jackknife_axes(self.settings, position), parts, keys, weights,
+                                     sar.region_jackknife_blocks, self._kernel, self._bin_m, rotation)
+                region = region_sizes(half_box, sar, refined.coherence, spread)
+            if self._floor_rival is not None and is_converged(region, 0.0, criteria):
+                region = self._floor_rival.widen(region, position, parts, keys, weights, rotation)
         if sar.region_rival_ratio and on_a_line(antenna, self._line_m):
             rivals, heights = rival_lobes(state.hologram, state.zone.grid, sar.region_rival_ratio,
                                           position, state.zone.edge)
