@@ -1,8 +1,10 @@
 """The floor image in the steering phase of eq. 3.8 (``[sar] floor_reflection``; docs/pipeline.md).
 
-Tried against the floor bounce of the realistic preset and not on in any
-packaged configuration (docs/pipeline.md, "The floor image in the steering
-phase"); :func:`rlsar.sar.hologram.holograms_reference` holds its numpy form.
+Tried as the estimate against the floor bounce of the realistic preset and not
+on in any packaged configuration (docs/pipeline.md, "The floor image in the
+steering phase"); the region's floor rival sums with it
+(:mod:`rlsar.sar.floor_rival`); :func:`rlsar.sar.hologram.holograms_reference`
+holds its numpy form.
 """
 
 from __future__ import annotations
