@@ -54,13 +54,13 @@ BOUNDS = (  # (title, the planners' folder, the bound's folder, the bound's comm
     ("A larger store: a 6 × 2 m track with 50 tags, realistic radio",
      "results-now/large-realistic", "results-now/large-bound",
      "rlsar evaluate --scene random --tags 50 --track-size 6x2 --config realistic --planners "
-     "hindsight --rounds 10 --seed 0 --out docs/results-now/large-bound",
+     "hindsight,hindsight-distance --rounds 10 --seed 0 --out docs/results-now/large-bound",
      "rlsar evaluate --scene random --tags 50 --track-size 6x2 --config realistic --planners "
      "ppo,greedy,spiral --rounds 10 --seed 0 --out docs/results-now/large-realistic"),
     ("The larger store: the lookahead planner against the bound, on the same 10 scenes",
      "results-now/large-lookahead", "results-now/large-bound",
      "rlsar evaluate --scene random --tags 50 --track-size 6x2 --config realistic --planners "
-     "hindsight --rounds 10 --seed 0 --out docs/results-now/large-bound",
+     "hindsight,hindsight-distance --rounds 10 --seed 0 --out docs/results-now/large-bound",
      "rlsar evaluate --scene random --tags 50 --track-size 6x2 --config realistic --planners "
      "lookahead --rounds 10 --seed 0 --workers 2 --out docs/results-now/large-lookahead"),
 )
